@@ -1,0 +1,122 @@
+"""What every benchmark suite offers: task list, splits, descriptions, env factory, expert.
+
+A suite is data plus small adapters; training, evaluation and export only talk to this interface,
+so adding a benchmark means adding a suite module and a descriptions file.
+"""
+
+from __future__ import annotations
+
+import json
+from functools import lru_cache
+from importlib import resources
+from typing import Any, Protocol
+
+import numpy as np
+
+from tenet.errors import TenetError
+
+LEVELS = ("l0", "l0_test", "l1", "l2")
+"""Description levels: l0 = canonical training sentences, l0_test = held-out canonical phrasings,
+l1 / l2 = increasingly free paraphrases (evaluation only)."""
+
+SPLITS = ("train", "test")
+
+
+class Expert(Protocol):
+    """A scripted (or planning) expert; `env` is the suite's env, for experts that need internals."""
+
+    def act(self, obs: np.ndarray, env: Any) -> np.ndarray: ...
+
+
+@lru_cache(maxsize=None)
+def load_descriptions(filename: str) -> dict:
+    """Read a descriptions data file shipped in tenet/suites/descriptions (cached per process)."""
+    path = resources.files("tenet.suites").joinpath("descriptions", filename)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise TenetError(f"descriptions file tenet/suites/descriptions/{filename} is missing") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise TenetError(f"descriptions file {filename} is not valid JSON: {exc}") from None
+    if data.get("version") != 1:
+        raise TenetError(f"descriptions file {filename}: unsupported version {data.get('version')!r}")
+    return data
+
+
+class Suite:
+    """Base class: subclasses fill the task lists and implement the env/expert/description hooks."""
+
+    name: str
+    obs_dim: int
+    act_dim: int
+    max_steps: int
+    task_names: list[str]
+    train_tasks: list[str]
+    test_tasks: list[str]
+
+    # -- validation -------------------------------------------------------------------------
+    def check_task(self, name: str) -> None:
+        """Raise a TenetError naming a few valid tasks if `name` is not one of this suite's."""
+        if name not in self._task_set():
+            few = ", ".join(self.task_names[:4])
+            raise TenetError(
+                f"unknown task {name!r} for suite {self.name} ({len(self.task_names)} tasks, e.g. {few}, ...)"
+            )
+
+    def task_index(self, name: str) -> int:
+        """Index of a task in `task_names` (the task index used in datasets and checkpoints)."""
+        self.check_task(name)
+        return self.task_names.index(name)
+
+    def _task_set(self) -> frozenset[str]:
+        cached = getattr(self, "_task_set_cache", None)
+        if cached is None:
+            cached = frozenset(self.task_names)
+            self._task_set_cache = cached
+        return cached
+
+    @staticmethod
+    def check_split(split: str) -> None:
+        if split not in SPLITS:
+            raise TenetError(f"unknown split {split!r} (expected one of {', '.join(SPLITS)})")
+
+    @staticmethod
+    def check_level(level: str) -> None:
+        if level not in LEVELS:
+            raise TenetError(f"unknown description level {level!r} (expected one of {', '.join(LEVELS)})")
+
+    def check_variation(self, task: str, split: str, variation: int) -> None:
+        n = self.n_variations(task, split)
+        if not 0 <= int(variation) < n:
+            raise TenetError(f"variation {variation} out of range for {task} ({split}: 0..{n - 1})")
+
+    # -- hooks ------------------------------------------------------------------------------
+    def descriptions(self, task: str, level: str) -> list[str]:
+        raise NotImplementedError
+
+    def make_env(self, task: str, split: str, variation: int):
+        raise NotImplementedError
+
+    def n_variations(self, task: str, split: str) -> int:
+        raise NotImplementedError
+
+    def expert(self, task: str) -> Expert:
+        raise NotImplementedError
+
+    # -- helpers ----------------------------------------------------------------------------
+    def describe(self) -> dict[str, Any]:
+        """A small JSON-able summary (for logs, checkpoints and `--help`-style listings)."""
+        return {
+            "name": self.name,
+            "obs_dim": self.obs_dim,
+            "act_dim": self.act_dim,
+            "max_steps": self.max_steps,
+            "n_tasks": len(self.task_names),
+            "n_train_tasks": len(self.train_tasks),
+            "n_test_tasks": len(self.test_tasks),
+        }
+
+    def __repr__(self) -> str:
+        return f"<Suite {self.name}: {len(self.task_names)} tasks>"
