@@ -1,12 +1,420 @@
-"""Demonstration datasets (placeholder; full module follows)."""
+"""Expert demonstrations: collect (cached, resumable, optionally DART-noised) and load as arrays.
+
+Collection runs each task's expert for `episodes_per_task` episodes (episode k of a task uses
+train variation k mod n_variations), stopping at the first success or after max_steps. DART:
+the executed action is clip(label + N(0, sigma^2), -1, 1) from a per-task seeded RNG, while the
+stored label stays the clean expert action clipped to [-1, 1].
+
+Cache layout (root = cache_dir()):
+    demos/<dataset name>/<task>.npz     one shard per task, written atomically; a shard that exists
+                                        is done, so an interrupted collection resumes there
+    minari/tenet/<dataset name>-v0/     the assembled Minari dataset (MINARI_DATASETS_PATH =
+                                        cache_dir()/minari), built once every shard exists and
+                                        reused afterwards, never overwritten
+
+Minari episode layout: observations (T+1, obs_dim) float64 (reset obs first), actions (T, act_dim)
+float32 (executed), rewards, terminations (True at the success step), truncations (True at
+max_steps); infos are aligned with observations (T+1 rows): label_action (clean expert action at
+that observation; the last row is the label at the final observation, never executed), success
+(reached at that observation), task_index, variation. The episode's options attribute also holds
+task, task_index and variation.
+
+We do not use minari's DataCollector (it needs jax); episodes are written as EpisodeBuffers with
+minari.create_dataset_from_buffers (needs only h5py).
+"""
 
 from __future__ import annotations
 
+import json
 import os
+import shutil
+import tempfile
+import time
+import warnings
+import zlib
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tenet.errors import TenetError
+
+NAMESPACE = "tenet"
+SHARD_FORMAT = 1
 
 
 def cache_dir() -> Path:
     """Root of every on-disk cache: $TENET_CACHE, else ~/.cache/tenet."""
     root = os.environ.get("TENET_CACHE")
     return Path(root).expanduser() if root else Path.home() / ".cache" / "tenet"
+
+
+def minari_root() -> Path:
+    return cache_dir() / "minari"
+
+
+def _use_local_minari() -> Any:
+    """Import minari with its datasets directory inside our cache (read at every call)."""
+    os.environ["MINARI_DATASETS_PATH"] = str(minari_root())
+    import minari
+
+    return minari
+
+
+@dataclass
+class Demos:
+    obs: np.ndarray  # (N, obs_dim) float32, the policy's observation
+    label: np.ndarray  # (N, act_dim) float32, clean expert action clipped to [-1, 1]
+    action: np.ndarray  # (N, act_dim) float32, executed action (noisy under DART)
+    task_index: np.ndarray  # (N,) int64 into task_names
+    episode_index: np.ndarray  # (N,) int64, Minari episode id
+    task_names: list[str]  # the suite's full task list (task_index indexes it)
+    success_rate: dict[str, float]  # per collected task, expert success ("ever") during collection
+    dataset_id: str = ""
+    variation: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # (N,) per step
+
+    def __len__(self) -> int:
+        return int(self.obs.shape[0])
+
+
+# -- naming ---------------------------------------------------------------------------------------
+
+def _suite(suite: Any):
+    from tenet.suites import Suite, get_suite
+
+    return suite if isinstance(suite, Suite) else get_suite(str(suite))
+
+
+def _resolve_tasks(suite, tasks: list[str] | None) -> list[str]:
+    """Requested tasks in suite order (default: the suite's train tasks), validated."""
+    if tasks is None:
+        return list(suite.train_tasks)
+    if not tasks:
+        raise TenetError("empty task list")
+    for t in tasks:
+        suite.check_task(t)
+    wanted = set(tasks)
+    return [t for t in suite.task_names if t in wanted]
+
+
+def dataset_name(suite_name: str, episodes_per_task: int, dart_sigma: float, seed: int,
+                 tasks: list[str] | None = None, default_tasks: list[str] | None = None) -> str:
+    """e.g. "mt10-e40-dart0p00-s0"; a task subset adds "-t<crc32 of the sorted names>".
+
+    Minari ids allow only [-_A-Za-z0-9] in the name, so the decimal point of sigma becomes "p".
+    """
+    sigma = f"{float(dart_sigma):.2f}".replace(".", "p").replace("-", "m")
+    name = f"{suite_name}-e{int(episodes_per_task)}-dart{sigma}-s{int(seed)}"
+    if tasks is not None and default_tasks is not None and sorted(tasks) != sorted(default_tasks):
+        name += f"-t{zlib.crc32(','.join(sorted(tasks)).encode()):08x}"
+    return name
+
+
+def dataset_id(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: int = 0,
+               tasks: list[str] | None = None) -> str:
+    """The Minari id, e.g. "tenet/mt10-e40-dart0p00-s0-v0"."""
+    s = _suite(suite)
+    chosen = _resolve_tasks(s, tasks)
+    return f"{NAMESPACE}/{dataset_name(s.name, episodes_per_task, dart_sigma, seed, chosen, list(s.train_tasks))}-v0"
+
+
+def _check_args(episodes_per_task: int, dart_sigma: float) -> None:
+    if int(episodes_per_task) < 1:
+        raise TenetError(f"episodes per task must be >= 1 (got {episodes_per_task})")
+    if not (0.0 <= float(dart_sigma) < 10.0) or not np.isfinite(dart_sigma):
+        raise TenetError(f"dart sigma must be in [0, 10) (got {dart_sigma})")
+
+
+# -- one episode, one task ------------------------------------------------------------------------
+
+def task_rng(seed: int, task: str) -> np.random.Generator:
+    """Per-task RNG: the same noise whatever the worker count or the task subset."""
+    return np.random.default_rng([int(seed), zlib.crc32(task.encode())])
+
+
+def run_episode(env, expert, rng: np.random.Generator | None, dart_sigma: float, max_steps: int,
+                reset_seed: int | None = None) -> dict[str, np.ndarray]:
+    """One expert episode until first success or max_steps; arrays in the Minari layout above."""
+    obs, _ = env.reset(seed=reset_seed)
+    observations, labels, actions, rewards, successes = [obs], [], [], [], [0.0]
+    terminated = truncated = False
+    while True:
+        label = expert.act(obs, env)  # clean, clipped
+        labels.append(label)
+        if terminated or truncated:
+            break
+        if dart_sigma > 0.0:
+            assert rng is not None
+            executed = np.clip(label + rng.normal(0.0, dart_sigma, size=label.shape), -1.0, 1.0)
+        else:
+            executed = label
+        executed = executed.astype(np.float32)
+        obs, reward, _, truncated, info = env.step(executed)
+        terminated = info["success"] > 0.0
+        truncated = bool(truncated) and not terminated
+        observations.append(obs)
+        actions.append(executed)
+        rewards.append(reward)
+        successes.append(info["success"])
+    n = len(actions)
+    term = np.zeros(n, bool)
+    trunc = np.zeros(n, bool)
+    term[-1], trunc[-1] = terminated, truncated
+    return {
+        "obs": np.asarray(observations, np.float64),
+        "label": np.asarray(labels, np.float32),
+        "action": np.asarray(actions, np.float32).reshape(n, -1),
+        "reward": np.asarray(rewards, np.float64),
+        "success": np.asarray(successes, np.float64),
+        "terminated": term,
+        "truncated": trunc,
+    }
+
+
+def _write_npz_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def collect_task(suite_name: str, task: str, episodes: int, dart_sigma: float, seed: int,
+                 shard: str | Path | None = None, on_episode=None) -> dict[str, Any]:
+    """Collect one task's episodes (in a worker or inline); writes `shard` if given."""
+    from tenet.suites import get_suite
+
+    suite = get_suite(suite_name)
+    expert = suite.expert(task)
+    rng = task_rng(seed, task)
+    n_var = suite.n_variations(task, "train")
+    env = suite.make_env(task, "train", 0)
+    eps: list[dict[str, np.ndarray]] = []
+    variations: list[int] = []
+    t0 = time.perf_counter()
+    for k in range(episodes):
+        v = k % n_var
+        if v != env.variation:
+            env.set_variation(v)
+        ep = run_episode(env, expert, rng, dart_sigma, suite.max_steps, reset_seed=int(seed) * 100003 + k)
+        eps.append(ep)
+        variations.append(v)
+        if on_episode is not None:
+            on_episode(task, bool(ep["success"].max() > 0))
+    env.close()
+    seconds = time.perf_counter() - t0
+    arrays: dict[str, np.ndarray] = {
+        "format": np.asarray(SHARD_FORMAT),
+        "obs_len": np.asarray([len(e["obs"]) for e in eps], np.int64),
+        "variation": np.asarray(variations, np.int64),
+        "seconds": np.asarray(seconds),
+    }
+    for key in ("obs", "label", "action", "reward", "success", "terminated", "truncated"):
+        arrays[key] = np.concatenate([e[key] for e in eps])
+    if shard is not None:
+        _write_npz_atomic(Path(shard), arrays)
+    steps = int(arrays["obs_len"].sum() - len(eps))
+    ok = float(np.mean([e["success"].max() > 0 for e in eps]))
+    return {"task": task, "success": ok, "steps": steps, "seconds": seconds}
+
+
+def _collect_job(args: tuple) -> dict[str, Any]:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    return collect_task(*args)
+
+
+def _shard_episodes(path: Path) -> list[dict[str, np.ndarray]]:
+    with np.load(path) as z:
+        if int(z["format"]) != SHARD_FORMAT:
+            raise TenetError(f"demo shard {path} has an unknown format; delete it")
+        d = {k: z[k] for k in z.files}
+    out, o, a = [], 0, 0
+    for i, n in enumerate(d["obs_len"]):
+        t = int(n) - 1
+        out.append({
+            "obs": d["obs"][o:o + n], "label": d["label"][o:o + n], "success": d["success"][o:o + n],
+            "action": d["action"][a:a + t], "reward": d["reward"][a:a + t],
+            "terminated": d["terminated"][a:a + t], "truncated": d["truncated"][a:a + t],
+            "variation": int(d["variation"][i]),
+        })
+        o += int(n)
+        a += t
+    return out
+
+
+# -- the dataset ---------------------------------------------------------------------------------
+
+def collect(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: int = 0,
+            tasks: list[str] | None = None, workers: int = 1, progress: bool = True) -> str:
+    """Make sure the dataset exists (collect missing shards, assemble); return its Minari id."""
+    s = _suite(suite)
+    _check_args(episodes_per_task, dart_sigma)
+    chosen = _resolve_tasks(s, tasks)
+    did = dataset_id(s, episodes_per_task, dart_sigma, seed, chosen)
+    minari = _use_local_minari()
+    if _dataset_path(did).exists():
+        return did
+    name = did.split("/", 1)[1][: -len("-v0")]
+    shard_dir = cache_dir() / "demos" / name
+    missing = [t for t in chosen if not (shard_dir / f"{t}.npz").exists()]
+    if missing:
+        _collect_shards(s.name, missing, episodes_per_task, float(dart_sigma), int(seed), shard_dir,
+                        workers, progress, total_tasks=len(chosen))
+    _assemble(minari, s, did, chosen, shard_dir, episodes_per_task, dart_sigma, seed)
+    return did
+
+
+def _collect_shards(suite_name: str, tasks: list[str], episodes: int, sigma: float, seed: int,
+                    shard_dir: Path, workers: int, progress: bool, total_tasks: int) -> None:
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(tasks) * episodes, unit="ep", disable=not progress, dynamic_ncols=True,
+               desc=f"{suite_name} demos ({total_tasks - len(tasks)}/{total_tasks} tasks cached)")
+    done: dict[str, float] = {}
+
+    def postfix(task: str, rate: float) -> None:
+        done[task] = rate
+        bar.set_postfix_str(f"{task} {rate:.2f}, mean {np.mean(list(done.values())):.3f}")
+
+    jobs = [(suite_name, t, episodes, sigma, seed, str(shard_dir / f"{t}.npz")) for t in tasks]
+    try:
+        if workers <= 1 or len(jobs) == 1:
+            for job in jobs:
+                res = collect_task(*job, on_episode=lambda task, ok: bar.update(1))
+                postfix(res["task"], res["success"])
+        else:
+            import multiprocessing as mp
+
+            # spawn: a clean interpreter per worker (forking a process that holds MuJoCo / torch
+            # state is fragile); results do not depend on the worker count (per-task RNGs).
+            with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
+                for res in pool.imap_unordered(_collect_job, jobs):
+                    bar.update(episodes)
+                    postfix(res["task"], res["success"])
+    finally:
+        bar.close()
+
+
+def _dataset_path(did: str) -> Path:
+    return minari_root() / did
+
+
+def _assemble(minari, suite, did: str, tasks: list[str], shard_dir: Path, episodes: int,
+              sigma: float, seed: int) -> None:
+    """Write the Minari dataset into a temporary root, then move it in place in one rename."""
+    from minari.data_collector import EpisodeBuffer
+
+    buffers = []
+    for task in tasks:
+        ti = suite.task_index(task)
+        for ep in _shard_episodes(shard_dir / f"{task}.npz"):
+            n = len(ep["obs"])
+            buffers.append(EpisodeBuffer(
+                id=len(buffers),
+                options={"task": task, "task_index": ti, "variation": ep["variation"]},
+                observations=ep["obs"],
+                actions=ep["action"],
+                rewards=list(ep["reward"]),
+                terminations=list(ep["terminated"]),
+                truncations=list(ep["truncated"]),
+                infos={
+                    "label_action": ep["label"],
+                    "success": ep["success"],
+                    "task_index": np.full(n, ti, np.int64),
+                    "variation": np.full(n, ep["variation"], np.int64),
+                },
+            ))
+    final = _dataset_path(did)
+    tmp_root = Path(tempfile.mkdtemp(dir=cache_dir(), prefix="minari-tmp-"))
+    try:
+        os.environ["MINARI_DATASETS_PATH"] = str(tmp_root)
+        with warnings.catch_warnings():  # minari nags about unset author e-mail, env spec, ...
+            warnings.simplefilter("ignore", UserWarning)
+            _create(minari, did, buffers, suite, tasks, episodes, sigma, seed)
+        final.parent.mkdir(parents=True, exist_ok=True)
+        if not final.exists():
+            os.replace(tmp_root / did, final)
+    finally:
+        os.environ["MINARI_DATASETS_PATH"] = str(minari_root())
+        shutil.rmtree(tmp_root, ignore_errors=True)
+    ns = minari_root() / NAMESPACE / "namespace_metadata.json"
+    if not ns.exists():
+        from minari.namespace import create_namespace
+
+        try:
+            create_namespace(NAMESPACE, description="TeNet expert demonstrations (local)")
+        except ValueError:
+            pass  # created concurrently
+
+
+def _create(minari, did, buffers, suite, tasks, episodes, sigma, seed) -> None:
+    import gymnasium as gym
+
+    minari.create_dataset_from_buffers(
+        dataset_id=did,
+        buffer=buffers,
+        observation_space=gym.spaces.Box(-np.inf, np.inf, (suite.obs_dim,), np.float64),
+        action_space=gym.spaces.Box(-1.0, 1.0, (suite.act_dim,), np.float32),
+        algorithm_name="metaworld-scripted" + (f"+dart{sigma:g}" if sigma > 0 else ""),
+        author="tenet",
+        description=json.dumps({
+            "suite": suite.name, "tasks": tasks, "task_names": suite.task_names,
+            "episodes_per_task": episodes, "dart_sigma": sigma, "seed": seed,
+            "split": "train", "variation": "episode k uses train variation k mod n_variations",
+        }),
+    )
+
+
+def load_demos(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: int = 0,
+               tasks: list[str] | None = None, workers: int = 1, progress: bool = True,
+               only_success: bool = True) -> Demos:
+    """Collect if missing (cached, resumable), then load; successful episodes only by default."""
+    s = _suite(suite)
+    did = collect(s, episodes_per_task, dart_sigma, seed, tasks, workers, progress)
+    return read_dataset(did, s, only_success=only_success)
+
+
+def read_dataset(did: str, suite: Any, only_success: bool = True) -> Demos:
+    """Read a collected Minari dataset into flat step arrays (obs/label/action per step)."""
+    s = _suite(suite)
+    minari = _use_local_minari()
+    try:
+        ds = minari.load_dataset(did)
+    except Exception as exc:  # minari raises FileNotFoundError / ValueError variants
+        raise TenetError(f"cannot load dataset {did}: {exc}") from None
+    obs, label, action, tidx, eidx, var = [], [], [], [], [], []
+    tried: dict[int, list[bool]] = {}
+    for ep in ds.iterate_episodes():
+        info = ep.infos
+        ti = int(info["task_index"][0])
+        ok = bool(np.max(info["success"]) > 0)
+        tried.setdefault(ti, []).append(ok)
+        if only_success and not ok:
+            continue
+        t = len(ep.actions)
+        obs.append(np.asarray(ep.observations[:t], np.float32))
+        label.append(np.asarray(info["label_action"][:t], np.float32))
+        action.append(np.asarray(ep.actions, np.float32))
+        tidx.append(np.full(t, ti, np.int64))
+        eidx.append(np.full(t, ep.id, np.int64))
+        var.append(np.asarray(info["variation"][:t], np.int64))
+
+    def cat(parts, shape, dtype):
+        return np.concatenate(parts) if parts else np.zeros(shape, dtype)
+
+    return Demos(
+        obs=cat(obs, (0, s.obs_dim), np.float32),
+        label=cat(label, (0, s.act_dim), np.float32),
+        action=cat(action, (0, s.act_dim), np.float32),
+        task_index=cat(tidx, (0,), np.int64),
+        episode_index=cat(eidx, (0,), np.int64),
+        task_names=list(s.task_names),
+        success_rate={s.task_names[i]: float(np.mean(v)) for i, v in sorted(tried.items())},
+        dataset_id=did,
+        variation=cat(var, (0,), np.int64),
+    )

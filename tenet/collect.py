@@ -1,0 +1,69 @@
+"""tenet-collect: collect (or reuse) expert demonstrations for a suite into a local Minari dataset.
+
+    tenet-collect --suite mt10 --episodes 40 --dart 0.0 --seed 0 --workers 2 [--tasks a,b]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from tenet.cli import run_main
+
+PROG = "tenet-collect"
+
+
+def _parser() -> argparse.ArgumentParser:
+    from tenet.suites import SUITE_NAMES
+
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    p.add_argument("--suite", default="mt10", help=f"one of {', '.join(SUITE_NAMES)} (default mt10)")
+    p.add_argument("--episodes", type=int, default=40, help="episodes per task (default 40)")
+    p.add_argument("--dart", type=float, default=0.0,
+                   help="std of the Gaussian noise added to executed actions; labels stay clean (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    p.add_argument("--workers", type=int, default=2, help="processes, one task per job (default 2)")
+    p.add_argument("--tasks", default=None,
+                   help="comma-separated task subset (default: the suite's training tasks)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def _main(argv: list[str] | None) -> int:
+    args = _parser().parse_args(argv)
+    from tenet.data import collect, read_dataset
+    from tenet.suites import get_suite
+
+    suite = get_suite(args.suite)
+    tasks = None
+    if args.tasks is not None:
+        tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
+        for t in tasks:
+            suite.check_task(t)
+    t0 = time.perf_counter()
+    did = collect(suite, args.episodes, args.dart, args.seed, tasks, workers=args.workers,
+                  progress=not args.no_progress)
+    seconds = time.perf_counter() - t0
+    demos = read_dataset(did, suite, only_success=False)
+    ok = read_dataset(did, suite, only_success=True)
+    n_eps = len(np.unique(demos.episode_index))
+    n_ok = len(np.unique(ok.episode_index))
+    print(f"dataset {did}")
+    print(f"episodes {n_eps} ({n_ok} successful), steps {len(demos)} ({len(ok)} in successful episodes), "
+          f"{seconds:.1f} s")
+    print(f"expert success (ever within {suite.max_steps} steps), mean "
+          f"{np.mean(list(demos.success_rate.values())):.3f}:")
+    width = max(len(t) for t in demos.success_rate)
+    for task, rate in demos.success_rate.items():
+        print(f"  {task:<{width}}  {rate:.3f}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> None:
+    run_main(_main, PROG, argv)
+
+
+if __name__ == "__main__":
+    main()
