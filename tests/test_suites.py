@@ -1,0 +1,196 @@
+"""Suites: construction, task validation, descriptions, env contract, goal hiding, splits."""
+
+from __future__ import annotations
+
+import re
+from importlib import resources
+
+import numpy as np
+import pytest
+
+from tenet.errors import TenetError
+from tenet.suites import LEVELS, SUITE_NAMES, get_suite
+from tenet.suites import metaworld as mw
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _cache(tmp_path_factory):
+    # one cache for the module, so each task's goal variations are built once (~1 s per task/seed)
+    mp = pytest.MonkeyPatch()
+    mp.setenv("TENET_CACHE", str(tmp_path_factory.mktemp("cache")))
+    yield
+    mp.undo()
+
+
+def _have(filename: str) -> bool:
+    return resources.files("tenet.suites").joinpath("descriptions", filename).is_file()
+
+
+def test_every_suite_builds_with_the_contract_shape():
+    for name in SUITE_NAMES:
+        s = get_suite(name)
+        assert s.name == name
+        assert (s.obs_dim, s.act_dim, s.max_steps) == (39, 4, 500)
+        assert len(set(s.task_names)) == len(s.task_names) > 0
+        assert set(s.train_tasks) | set(s.test_tasks) <= set(s.task_names)
+    assert len(get_suite("mt10").task_names) == 10
+    assert len(get_suite("mt50").task_names) == 50
+    ml1 = get_suite("ml1-pick-place")
+    assert ml1.test_tasks == [f"pick-place-goal-{k}" for k in (11, 17, 25, 36, 41)]
+    assert len(ml1.train_tasks) == 45 and not set(ml1.train_tasks) & set(ml1.test_tasks)
+
+
+def test_unknown_names_are_one_line_errors():
+    with pytest.raises(TenetError, match="mt10, mt50, ml1-pick-place"):
+        get_suite("mt11")
+    s = get_suite("mt10")
+    with pytest.raises(TenetError, match="reach-v3"):
+        s.check_task("reach-v2")
+    with pytest.raises(TenetError):
+        s.make_env("assembly-v3", "train", 0)  # an MT50 task is not an MT10 task
+    with pytest.raises(TenetError):
+        s.make_env("reach-v3", "val", 0)
+    with pytest.raises(TenetError):
+        s.make_env("reach-v3", "train", 50)
+    with pytest.raises(TenetError):
+        s.descriptions("reach-v3", "l3")
+    with pytest.raises(TenetError):
+        get_suite("ml1-pick-place").check_task("pick-place-goal-50")
+
+
+@pytest.mark.skipif(not _have("metaworld.json"), reason="descriptions/metaworld.json not written yet")
+def test_mt50_descriptions_exist_and_are_distinct_at_every_level():
+    s = get_suite("mt50")
+    for level in LEVELS:
+        owner: dict[str, str] = {}
+        for task in s.task_names:
+            texts = s.descriptions(task, level)
+            assert texts, (task, level)
+            assert all(isinstance(t, str) and t.strip() for t in texts)
+            assert len(set(texts)) == len(texts), f"duplicate sentence in {task} {level}"
+            for t in texts:
+                assert owner.setdefault(t, task) == task, f"{t!r} describes {owner[t]} and {task}"
+    # held-out canonical phrasings really are held out
+    for task in s.task_names:
+        assert not set(s.descriptions(task, "l0")) & set(s.descriptions(task, "l0_test")), task
+
+
+ML1_FIXTURE = {
+    "version": 1, "units": "cm", "placeholders": ["x", "y", "z"],
+    "l0": ["Pick up the puck and place it at x {x} cm, y {y} cm, z {z} cm."],
+    "l0_test": ["Move the puck to ({x}, {y}, {z}) cm."],
+    "l1": ["Put the puck at x={x}cm y={y}cm z={z}cm."],
+    "l2": ["The puck belongs at {x}, {y}, {z} centimetres."],
+}
+
+
+def test_ml1_descriptions_carry_the_goal_in_cm(monkeypatch):
+    if not _have("ml1-pick-place.json"):
+        monkeypatch.setattr(mw, "load_descriptions", lambda name: ML1_FIXTURE)
+    s = get_suite("ml1-pick-place")
+    for level in LEVELS:
+        seen: dict[str, str] = {}
+        for task in s.task_names:
+            goal_cm = [f"{round(v * 100, 1) + 0.0:.1f}" for v in s.goal(task)]
+            for text in s.descriptions(task, level):
+                numbers = re.findall(r"-?\d+\.\d", text)
+                assert numbers[:3] == goal_cm or all(g in text for g in goal_cm), (text, goal_cm)
+                assert seen.setdefault(text, task) == task
+    assert s.descriptions("pick-place-goal-00", "l0") != s.descriptions("pick-place-goal-01", "l0")
+
+
+def _roll(env, n, action=None):
+    obs, info = env.reset(seed=0)
+    out = [obs]
+    for _ in range(n):
+        a = env.action_space.sample() if action is None else action
+        obs, r, term, trunc, info = env.step(a)
+        assert obs.shape == (39,) and obs.dtype == np.float64
+        assert info["success"] in (0.0, 1.0) and np.isfinite(r) and term is False
+        out.append(obs)
+    return np.array(out), trunc
+
+
+@pytest.mark.parametrize("suite,task", [("mt10", "push-v3"), ("mt50", "assembly-v3"),
+                                        ("ml1-pick-place", "pick-place-goal-03")])
+def test_envs_step_with_the_policy_observation(suite, task):
+    s = get_suite(suite)
+    env = s.make_env(task, "train", 2)
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (s.obs_dim,) and obs.dtype == np.float64
+    np.testing.assert_array_equal(obs[0:18], obs[18:36])  # previous frame = current after reset
+    traj, _ = _roll(env, 5)
+    assert not np.allclose(traj[0, 0:3], traj[-1, 0:3])  # the hand moved
+    np.testing.assert_array_equal(traj[-1, 18:36], traj[-2, 0:18])  # frame stacking
+    goal = env.goal
+    assert np.linalg.norm(goal) > 0.5
+    if s.name == "ml1-pick-place":
+        assert np.all(traj[:, 36:39] == 0.0)  # hidden from the policy
+        np.testing.assert_allclose(goal, s.goal(task))
+    else:
+        np.testing.assert_allclose(traj[:, 36:39], np.tile(goal, (len(traj), 1)))
+
+
+def test_episode_truncates_at_500_and_never_raises_early():
+    env = get_suite("mt10").make_env("reach-v3", "train", 0)
+    env.reset(seed=0)
+    truncs = [env.step(np.zeros(4))[3] for _ in range(500)]
+    assert truncs[-1] is True and not any(truncs[:-1])
+    with pytest.raises(RuntimeError):
+        env.step(np.zeros(4))
+    env.reset(seed=0)
+    assert env.step(np.zeros(4))[3] is False  # reset starts a fresh 500-step budget
+
+
+def test_train_and_test_variations_differ():
+    s = get_suite("mt10")
+    for task in ("reach-v3", "pick-place-v3", "door-open-v3"):
+        train = np.stack([s.rand_vec(task, "train", v) for v in range(s.n_variations(task, "train"))])
+        test = np.stack([s.rand_vec(task, "test", v) for v in range(s.n_variations(task, "test"))])
+        assert len(np.unique(train, axis=0)) == 50 and len(np.unique(test, axis=0)) == 50
+        dists = np.linalg.norm(train[:, None, :] - test[None, :, :], axis=-1)
+        assert dists.min() > 1e-6, task  # no test variation equals a train variation
+    env_a = s.make_env("reach-v3", "train", 0)
+    env_b = s.make_env("reach-v3", "test", 0)
+    assert not np.allclose(env_a.reset(seed=0)[0][36:39], env_b.reset(seed=0)[0][36:39])
+
+
+def test_rand_vecs_cache_round_trip():
+    a = mw.rand_vecs("reach-v3", 0)
+    mw.rand_vecs.cache_clear()
+    b = mw.rand_vecs("reach-v3", 0)  # now read from the disk cache
+    np.testing.assert_array_equal(a, b)
+
+
+def test_ml1_variations_move_the_object_not_the_goal():
+    s = get_suite("ml1-pick-place")
+    task = "pick-place-goal-07"
+    env = s.make_env(task, "train", 0)
+    objs, goals = [], []
+    for v in range(6):
+        env.set_variation(v)
+        obs, _ = env.reset(seed=0)
+        objs.append(obs[4:7])
+        goals.append(env.goal)
+        assert np.linalg.norm(obs[4:6] - env.goal[:2]) >= 0.15 - 1e-3
+    assert len(np.unique(np.round(objs, 6), axis=0)) == 6
+    np.testing.assert_allclose(goals, np.tile(s.goal(task), (6, 1)))
+    # deterministic, and the test split places the puck elsewhere
+    np.testing.assert_array_equal(s.rand_vec(task, "train", 3), s.rand_vec(task, "train", 3))
+    assert not np.allclose(s.rand_vec(task, "train", 3), s.rand_vec(task, "test", 3))
+    # held-out goals are goals the training tasks never use
+    train_goals = np.stack([s.goal(t) for t in s.train_tasks])
+    for t in s.test_tasks:
+        assert np.linalg.norm(train_goals - s.goal(t), axis=1).min() > 1e-6
+
+
+def test_ml1_expert_sees_the_goal_the_policy_does_not():
+    s = get_suite("ml1-pick-place")
+    env = s.make_env("pick-place-goal-05", "train", 1)
+    obs, _ = env.reset(seed=0)
+    expert = s.expert("pick-place-goal-05")
+    full = expert.full_obs(obs, env)
+    np.testing.assert_allclose(full[36:39], env.goal)
+    assert np.all(obs[36:39] == 0.0)
+    a = expert.act(obs, env)
+    assert a.shape == (4,) and np.all(np.abs(a) <= 1.0)
