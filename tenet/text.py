@@ -49,6 +49,7 @@ class TextEncoder:
         self.id = DEFAULT_ENCODER if name_or_path == DEFAULT_ENCODER else str(self.path)
         import transformers
 
+        transformers.utils.logging.disable_progress_bar()
         try:
             config = transformers.AutoConfig.from_pretrained(self.path, local_files_only=True)
         except Exception as exc:
