@@ -39,15 +39,10 @@ from typing import Any
 import numpy as np
 
 from tenet.errors import TenetError
+from tenet.paths import cache_dir
 
 NAMESPACE = "tenet"
 SHARD_FORMAT = 1
-
-
-def cache_dir() -> Path:
-    """Root of every on-disk cache: $TENET_CACHE, else ~/.cache/tenet."""
-    root = os.environ.get("TENET_CACHE")
-    return Path(root).expanduser() if root else Path.home() / ".cache" / "tenet"
 
 
 def minari_root() -> Path:

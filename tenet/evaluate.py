@@ -42,15 +42,16 @@ def run_episode(env, policy: Policy, max_steps: int, seed: int) -> dict:
 
 
 def run_episodes(suite, task: str, policies: list[Policy], seed: int = 0, split: str = "test") -> list[dict]:
-    """Episode e runs policies[e] on variation e mod n_variations of the split."""
+    """Episode e runs policies[e] on variation e mod n_variations of the split (one env per task)."""
     n_var = suite.n_variations(task, split)
+    env = suite.make_env(task, split, 0)
     results = []
-    for e, policy in enumerate(policies):
-        env = suite.make_env(task, split, e % n_var)
-        try:
+    try:
+        for e, policy in enumerate(policies):
+            env.set_variation(e % n_var)
             results.append(run_episode(env, policy, suite.max_steps, seed=seed * 100_003 + e))
-        finally:
-            env.close()
+    finally:
+        env.close()
     return results
 
 

@@ -39,14 +39,34 @@ def resolve_encoder_path(name_or_path: str) -> Path:
 
 
 class TextEncoder:
-    """A frozen transformers model turned into a sentence -> unit vector function."""
+    """A frozen text model turned into a sentence -> unit vector function.
 
-    def __init__(self, name_or_path: str = DEFAULT_ENCODER, pooling: str | None = None):
+    BERT-family directories run through tenet.bert (same numbers as transformers, without its
+    ~3 s import); every other model goes through transformers' AutoModel.
+    """
+
+    def __init__(self, name_or_path: str = DEFAULT_ENCODER, pooling: str | None = None, backend: str = "auto"):
+        from tenet import bert
+
+        self.path = resolve_encoder_path(name_or_path)
+        self.id = DEFAULT_ENCODER if name_or_path == DEFAULT_ENCODER else str(self.path)
+        pooling = pooling or "mean"
+        if pooling not in POOLINGS:
+            raise TenetError(f"unknown pooling '{pooling}' (choose from {', '.join(POOLINGS)})")
+        self.pooling = pooling
+        if backend == "auto":
+            backend = "bert" if pooling == "mean" and bert.supports(self.path) else "transformers"
+        self.backend = backend
+        if backend == "bert":
+            self._bert = bert.BertEncoder(self.path)
+            self.dim, self.max_tokens, self.is_decoder = self._bert.hidden, self._bert.max_tokens, False
+        else:
+            self._load_transformers(name_or_path)
+
+    def _load_transformers(self, name_or_path: str) -> None:
         os.environ.setdefault("HF_HUB_OFFLINE", "1")
         os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
         os.environ.setdefault("TRANSFORMERS_VERBOSITY", "error")
-        self.path = resolve_encoder_path(name_or_path)
-        self.id = DEFAULT_ENCODER if name_or_path == DEFAULT_ENCODER else str(self.path)
         import transformers
 
         transformers.utils.logging.disable_progress_bar()
@@ -57,12 +77,8 @@ class TextEncoder:
         self.is_decoder = bool(getattr(config, "is_decoder", False)) or any(
             a.endswith("ForCausalLM") for a in (getattr(config, "architectures", None) or [])
         )
-        pooling = pooling or "mean"
-        if pooling not in POOLINGS:
-            raise TenetError(f"unknown pooling '{pooling}' (choose from {', '.join(POOLINGS)})")
-        if pooling == "last" and not self.is_decoder:
+        if self.pooling == "last" and not self.is_decoder:
             raise TenetError("last-token pooling is for decoder-only models; use mean pooling for encoders")
-        self.pooling = pooling
         try:
             self.tokenizer = transformers.AutoTokenizer.from_pretrained(self.path, local_files_only=True)
             self.model = transformers.AutoModel.from_pretrained(self.path, local_files_only=True)
@@ -90,38 +106,43 @@ class TextEncoder:
             cache.add(missing, self._encode(missing, prog))
         return np.stack([cache[t] for t in texts]) if texts else np.zeros((0, self.dim), np.float32)
 
+    def count_tokens(self, text: str) -> int:
+        if self.backend == "bert":
+            return self._bert.count_tokens(text)
+        return len(self.tokenizer(text)["input_ids"])
+
+    def _hidden_states(self, texts: list[str]):
+        """(hidden (B, L, dim), attention mask (B, L)) for one batch."""
+        if self.backend == "bert":
+            return self._bert(texts)
+        import torch
+
+        batch = self.tokenizer(texts, padding=True, truncation=True, max_length=self.max_tokens, return_tensors="pt")
+        with torch.no_grad():
+            return self.model(**batch).last_hidden_state, batch["attention_mask"]
+
     def _encode(self, texts: list[str], prog: str, batch_size: int = 64) -> np.ndarray:
         import torch
 
         for t in texts:
-            n = len(self.tokenizer(t)["input_ids"])
+            n = self.count_tokens(t)
             if n > self.max_tokens:
                 print(
                     f"{prog}: warning: instruction has {n} tokens, truncated to the encoder limit of {self.max_tokens}",
                     file=sys.stderr,
                 )
         out = []
-        with torch.no_grad():
-            for i in range(0, len(texts), batch_size):
-                batch = self.tokenizer(
-                    texts[i : i + batch_size],
-                    padding=True,
-                    truncation=True,
-                    max_length=self.max_tokens,
-                    return_tensors="pt",
-                )
-                hidden = self.model(**batch).last_hidden_state  # (B, L, dim)
-                mask = batch["attention_mask"].unsqueeze(-1).to(hidden.dtype)  # (B, L, 1)
-                if self.pooling == "mean":
-                    pooled = (hidden * mask).sum(1) / mask.sum(1).clamp(min=1.0)
-                else:  # last non-padding token (works for left or right padding)
-                    lengths = batch["attention_mask"].sum(1) - 1
-                    if self.tokenizer.padding_side == "left":
-                        pooled = hidden[:, -1]
-                    else:
-                        pooled = hidden[torch.arange(hidden.shape[0]), lengths]
-                pooled = torch.nn.functional.normalize(pooled.float(), dim=-1)
-                out.append(pooled.numpy().astype(np.float32))
+        for i in range(0, len(texts), batch_size):
+            hidden, attention = self._hidden_states(texts[i : i + batch_size])  # (B, L, dim), (B, L)
+            mask = attention.unsqueeze(-1).to(hidden.dtype)  # (B, L, 1)
+            if self.pooling == "mean":
+                pooled = (hidden * mask).sum(1) / mask.sum(1).clamp(min=1.0)
+            elif self.tokenizer.padding_side == "left":
+                pooled = hidden[:, -1]
+            else:  # last non-padding token
+                pooled = hidden[torch.arange(hidden.shape[0]), attention.sum(1) - 1]
+            pooled = torch.nn.functional.normalize(pooled.float(), dim=-1)
+            out.append(pooled.numpy().astype(np.float32))
         return np.concatenate(out)
 
 
