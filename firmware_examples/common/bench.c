@@ -13,7 +13,7 @@
 #ifndef TENET_FW_BENCH_RUNS
 #define TENET_FW_BENCH_RUNS 16
 #endif
-#define TENET_FW_CALIB_LOOPS 20000u
+#define TENET_FW_CALIB_LOOPS 100000u
 
 __attribute__((noinline)) void tenet_fw_infer(const float *obs, float *act);
 

@@ -17,7 +17,13 @@ void tenet_board_counter_start(void)
 uint32_t tenet_board_counter_read(void)
 {
     uint32_t value;
-    __asm__ volatile("csrr %0, minstret" : "=r"(value));
+    /* GCC 12 splits Zicsr out of rv32imac; enable it for this one instruction only, so the
+     * multilib (and picolibc) selected by -march stays the plain rv32imac one. */
+    __asm__ volatile(".option push\n\t"
+                     ".option arch, +zicsr\n\t"
+                     "csrr %0, minstret\n\t"
+                     ".option pop"
+                     : "=r"(value));
     return value; /* low 32 bits; wraps after 4.29e9 instructions, far beyond one benchmark */
 }
 
