@@ -1,0 +1,206 @@
+"""Compile a generated header on the host and call it from Python through cffi.
+
+`load_header(path)` builds runtime_c/harness/policy_shlib.c around the header into a shared
+library (gcc -O3 -march=native -ffp-contract=off, cached under $TENET_CACHE/cpolicy by the hash of
+header + harness + flags) and returns a `CPolicy`, whose `__call__` copies the observation into a
+buffer whose pointer was cast once (DESIGN §4: converting numpy buffers per call costs ~1 µs).
+
+`make_c_policy(ckpt, embedding)` is what `tenet-eval --backend c` uses: instantiate, emit, compile,
+load, in one call.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from tenet.errors import TenetError
+
+HOST_FLAGS = ("-std=c99", "-O3", "-march=native", "-ffp-contract=off", "-fno-fast-math")
+WARN_FLAGS = ("-Wall", "-Wextra", "-Wpedantic", "-Werror")
+_ACT_RE = re.compile(r"^static inline void ([A-Za-z][A-Za-z0-9_]*)_act\(const float \*obs, float \*act\)", re.M)
+
+_CDEF = """
+void tenet_harness_act(const float *obs, float *act);
+void tenet_harness_act_batch(const float *obs, float *act, size_t n);
+int tenet_harness_obs_dim(void);
+int tenet_harness_act_dim(void);
+long tenet_harness_param_count(void);
+"""
+
+
+def compiler() -> str:
+    """$CC or gcc/cc/clang from PATH; a clear error when the machine has no C compiler."""
+    for cc in (os.environ.get("CC"), "gcc", "cc", "clang"):
+        if cc and shutil.which(cc):
+            return cc
+    raise TenetError("no C compiler found (install gcc, or set CC)")
+
+
+def harness_dir() -> Path:
+    return Path(str(resources.files("tenet.codegen.runtime_c") / "harness"))
+
+
+def header_prefix(header_text: str) -> str:
+    """The --name a header was generated with, read from its one public function."""
+    match = _ACT_RE.search(header_text)
+    if match is None:
+        raise TenetError("not a tenet-export header (no `static inline void <name>_act(...)` found)")
+    return match.group(1)
+
+
+def harness_config(header: Path, prefix: str) -> str:
+    """tenet_harness_config.h: binds a header's public names to the harness' fixed names."""
+    up = prefix.upper()
+    return (
+        f'#include "{header.resolve()}"\n'
+        f"#define TENET_HARNESS_ACT {prefix}_act\n"
+        f"#define TENET_HARNESS_OBS_DIM {up}_OBS_DIM\n"
+        f"#define TENET_HARNESS_ACT_DIM {up}_ACT_DIM\n"
+        f"#define TENET_HARNESS_PARAM_COUNT {up}_PARAM_COUNT\n"
+    )
+
+
+def _cache_root() -> Path:
+    from tenet.paths import cache_dir
+
+    root = cache_dir() / "cpolicy"
+    root.mkdir(parents=True, exist_ok=True)
+    return root
+
+
+def build(header: str | Path, kind: str = "shlib", flags: tuple[str, ...] = HOST_FLAGS) -> Path:
+    """Compile `header` into the harness' shared library (kind="shlib") or benchmark executable
+    (kind="bench"); cached by content hash, built in a temp dir and renamed (safe in parallel)."""
+    header = Path(header)
+    text = header.read_text(encoding="utf-8")
+    prefix = header_prefix(text)
+    source = harness_dir() / {"shlib": "policy_shlib.c", "bench": "policy_bench.c"}[kind]
+    cc = compiler()
+    key = hashlib.sha256()
+    for part in (text, source.read_text(), (harness_dir() / "tenet_harness.h").read_text(), cc, *flags, kind):
+        key.update(part.encode())
+        key.update(b"\0")
+    out = _cache_root() / f"{kind}-{prefix}-{key.hexdigest()[:20]}{'.so' if kind == 'shlib' else ''}"
+    if out.exists():
+        return out
+    with tempfile.TemporaryDirectory(dir=_cache_root()) as tmp:
+        tmpdir = Path(tmp)
+        (tmpdir / "policy.h").write_text(text, encoding="utf-8")
+        (tmpdir / "tenet_harness_config.h").write_text(harness_config(tmpdir / "policy.h", prefix))
+        target = tmpdir / out.name
+        cmd = [cc, *flags, *WARN_FLAGS, f"-I{tmpdir}", f"-I{harness_dir()}", str(source), "-o", str(target)]
+        if kind == "shlib":
+            cmd[1:1] = ["-shared", "-fPIC", "-fvisibility=hidden"]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            first = (proc.stderr.strip().splitlines() or ["?"])[0]
+            raise TenetError(f"compiling {header.name} failed: {first}")
+        os.replace(target, out)
+    return out
+
+
+@lru_cache(maxsize=1)
+def _ffi():
+    import cffi
+
+    ffi = cffi.FFI()
+    ffi.cdef(_CDEF)
+    return ffi
+
+
+class CPolicy:
+    """A compiled header as a Python callable: obs (obs_dim,) -> act (act_dim,) float32 copy."""
+
+    def __init__(self, library: Path):
+        ffi = _ffi()
+        self.library = Path(library)
+        self._lib = ffi.dlopen(str(self.library))
+        self.obs_dim = int(self._lib.tenet_harness_obs_dim())
+        self.act_dim = int(self._lib.tenet_harness_act_dim())
+        self.param_count = int(self._lib.tenet_harness_param_count())
+        self._obs = np.zeros(self.obs_dim, dtype=np.float32)
+        self._act = np.zeros(self.act_dim, dtype=np.float32)
+        # pointers cast once; each call only copies the observation in
+        self._obs_ptr = ffi.cast("const float *", self._obs.ctypes.data)
+        self._act_ptr = ffi.cast("float *", self._act.ctypes.data)
+        self._fn = self._lib.tenet_harness_act
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.asarray(obs)
+        if obs.shape != (self.obs_dim,):
+            raise TenetError(f"observation must have shape ({self.obs_dim},), got {obs.shape}")
+        np.copyto(self._obs, obs, casting="unsafe")
+        self._fn(self._obs_ptr, self._act_ptr)
+        return self._act.copy()
+
+    def call_prepared(self) -> None:
+        """Run the policy on the internal buffers (`obs_buffer` -> `act_buffer`): for benchmarks."""
+        self._fn(self._obs_ptr, self._act_ptr)
+
+    @property
+    def obs_buffer(self) -> np.ndarray:
+        return self._obs
+
+    @property
+    def act_buffer(self) -> np.ndarray:
+        return self._act
+
+    def batch(self, obs: np.ndarray) -> np.ndarray:
+        """(n, obs_dim) -> (n, act_dim) in one C call."""
+        ffi = _ffi()
+        obs = np.ascontiguousarray(obs, dtype=np.float32)
+        if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
+            raise TenetError(f"observations must have shape (n, {self.obs_dim}), got {obs.shape}")
+        act = np.empty((obs.shape[0], self.act_dim), dtype=np.float32)
+        self._lib.tenet_harness_act_batch(
+            ffi.cast("const float *", obs.ctypes.data), ffi.cast("float *", act.ctypes.data), obs.shape[0]
+        )
+        return act
+
+
+def load_header(header: str | Path) -> CPolicy:
+    """Compile (or reuse) and load a generated header."""
+    return CPolicy(build(header, "shlib"))
+
+
+def compile_policy(policy, name: str = "tenet_policy", workdir: str | Path | None = None) -> CPolicy:
+    """A ConcretePolicy -> its header (in `workdir` or a temp dir) -> a loaded CPolicy."""
+    from tenet.codegen.emit_c import render_header
+
+    text = render_header(policy, name=name, filename=f"{name}.h", command="(in-process, tenet.codegen.cpolicy)")
+    if workdir is not None:
+        path = Path(workdir) / f"{name}.h"
+        path.write_text(text, encoding="utf-8")
+        return load_header(path)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"{name}.h"
+        path.write_text(text, encoding="utf-8")
+        return load_header(path)  # the library is cached elsewhere; the header may go
+
+
+def make_c_policy(ckpt, embedding: np.ndarray, sentence: str = "(embedding)") -> Callable[[np.ndarray], np.ndarray]:
+    """For `tenet-eval --backend c`: checkpoint + one sentence embedding (d,) -> C policy callable.
+
+    The callable maps a raw observation (obs_dim,) to a float32 action (act_dim,). Its attribute
+    `.torch_policy` is the matching tenet.policy.TorchPolicy and `.reference` the float64 numpy
+    reference (obs -> act), for per-step comparison.
+    """
+    from tenet.codegen.instantiate import instantiate
+
+    policy = instantiate(ckpt, sentence, embedding=np.asarray(embedding, dtype=np.float32))
+    cpol = compile_policy(policy)
+    cpol.concrete = policy  # type: ignore[attr-defined]
+    cpol.torch_policy = policy.torch_policy()  # type: ignore[attr-defined]
+    cpol.reference = policy.reference_act  # type: ignore[attr-defined]
+    return cpol

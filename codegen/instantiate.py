@@ -1,0 +1,181 @@
+"""Checkpoint + sentence -> one concrete policy (PolicySpec, float32 layers, normaliser).
+
+This is the only place the exporter touches language: after `instantiate` everything downstream
+(C header, ONNX, cffi, benchmarks) sees a plain function obs -> act.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from tenet.errors import TenetError
+
+# Below this cosine similarity to every training description we call the sentence an
+# extrapolation. Measured with all-MiniLM-L6-v2 on the MT50 descriptions (see
+# tests/test_export.py::test_extrapolation_threshold_separates): held-out paraphrases of a
+# training task score 0.55-0.95 against their nearest training description, sentences about
+# other things ("bake a chocolate cake", "what is the weather") 0.05-0.25. 0.4 sits between.
+EXTRAPOLATION_COSINE = 0.4
+
+
+@dataclass(frozen=True)
+class Nearest:
+    """The training description closest to the sentence (cosine similarity of unit embeddings)."""
+
+    task: str
+    text: str
+    cosine: float
+
+
+@dataclass(frozen=True)
+class ConcretePolicy:
+    """One instantiated policy: everything a backend needs, float32, plus its provenance."""
+
+    sentence: str
+    spec: "PolicySpec"  # noqa: F821 - tenet.policy.PolicySpec, imported lazily
+    flat: np.ndarray  # (P,) float32, tenet.policy layout: per layer W (out, in) row-major, then b
+    obs_mean: np.ndarray  # (obs_dim,) float32
+    obs_std: np.ndarray  # (obs_dim,) float32, > 0
+    embedding: np.ndarray  # (d,) float32, unit norm
+    nearest: Nearest
+    suite: str
+    encoder: str
+    pooling: str
+    checkpoint_path: Path
+    checkpoint_sha256: str
+
+    @property
+    def layers(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """[(W (out, in), b (out,)), ...] float32 views into `flat`."""
+        from tenet.policy import unflatten
+
+        return unflatten(self.spec, self.flat)
+
+    @property
+    def param_count(self) -> int:
+        return self.spec.param_count
+
+    @property
+    def extrapolation(self) -> bool:
+        return self.nearest.cosine < EXTRAPOLATION_COSINE
+
+    def torch_policy(self):
+        """The same policy as tenet.policy.TorchPolicy (the parity reference)."""
+        from tenet.policy import TorchPolicy
+
+        return TorchPolicy(self.spec, self.flat, self.obs_mean, self.obs_std)
+
+    def reference_act(self, obs: np.ndarray) -> np.ndarray:
+        """Float64 numpy reference (tenet.policy.reference_act)."""
+        from tenet.policy import reference_act
+
+        return reference_act(self.spec, self.flat, self.obs_mean, self.obs_std, obs)
+
+
+def normalise_sentence(words: str | list[str]) -> str:
+    """Join positional words with single spaces; an empty sentence is a user error."""
+    text = " ".join(words) if isinstance(words, (list, tuple)) else str(words)
+    text = " ".join(text.split())
+    if not text:
+        raise TenetError("the sentence is empty (give the task in words, e.g. \"pick the puck and place it\")")
+    return text
+
+
+def nearest_training_text(ckpt, embedding: np.ndarray) -> Nearest:
+    """Training description with the highest cosine similarity (embeddings are unit vectors)."""
+    train = np.asarray(ckpt.train_embeddings, dtype=np.float64)
+    if train.shape[0] == 0:
+        raise TenetError(f"checkpoint '{ckpt.path}' carries no training descriptions")
+    z = np.asarray(embedding, dtype=np.float64)
+    norms = np.linalg.norm(train, axis=1) * max(np.linalg.norm(z), 1e-12)
+    cos = (train @ z) / np.maximum(norms, 1e-12)
+    k = int(np.argmax(cos))  # first maximum: deterministic on ties
+    return Nearest(task=ckpt.train_text_tasks[k], text=ckpt.train_texts[k], cosine=float(cos[k]))
+
+
+def check_dimensions(ckpt) -> None:
+    """The checkpoint's policy must fit its suite's observation/action sizes."""
+    spec = ckpt.spec
+    dims = _suite_dims(ckpt.suite)
+    if dims is not None and dims != (spec.obs_dim, spec.act_dim):
+        raise TenetError(
+            f"checkpoint '{ckpt.path}' has a {spec.obs_dim}-in/{spec.act_dim}-out policy but suite "
+            f"{ckpt.suite} has {dims[0]} observations and {dims[1]} actions"
+        )
+
+
+def _suite_dims(suite: str) -> tuple[int, int] | None:
+    """(obs_dim, act_dim) of a known suite without building its envs; None for unknown suites."""
+    if suite in ("mt10", "mt50", "ml1-pick-place"):
+        # constants of tenet.suites.metaworld; importing that module would pull in gymnasium
+        from tenet.suites import metaworld as mw
+
+        return mw.OBS_DIM, mw.ACT_DIM
+    return None
+
+
+def load(checkpoint: str | Path):
+    """Load a checkpoint (shipped name or path) and check it can be exported."""
+    from tenet.checkpoint import load_checkpoint
+
+    ckpt = load_checkpoint(checkpoint)
+    check_dimensions(ckpt)
+    return ckpt
+
+
+def embed_sentence(ckpt, sentence: str, encoder: str | None = None, prog: str = "tenet-export") -> np.ndarray:
+    """Embed with the checkpoint's encoder (or a local copy of it at `encoder`)."""
+    from tenet.text import load_encoder
+
+    enc = load_encoder(encoder or ckpt.encoder, pooling=ckpt.pooling)
+    z = enc.embed([sentence], prog=prog)
+    if z.shape != (1, ckpt.train_embeddings.shape[1]):
+        raise TenetError(
+            f"encoder '{encoder or ckpt.encoder}' gives {z.shape[1]}-d embeddings but the checkpoint "
+            f"was trained with {ckpt.train_embeddings.shape[1]}-d ones"
+        )
+    return z[0]
+
+
+def instantiate(ckpt, sentence: str, embedding: np.ndarray | None = None, encoder: str | None = None,
+                prog: str = "tenet-export") -> ConcretePolicy:
+    """Run the hypernetwork once for `sentence` (or a given embedding) and freeze the result."""
+    sentence = normalise_sentence(sentence)
+    if embedding is None:
+        embedding = embed_sentence(ckpt, sentence, encoder, prog)
+    embedding = np.asarray(embedding, dtype=np.float32).reshape(-1)
+    flat = np.ascontiguousarray(ckpt.instantiate(embedding[None, :])[0], dtype=np.float32)
+    return from_flat(ckpt, flat, sentence=sentence, embedding=embedding, encoder=encoder)
+
+
+def from_flat(ckpt, flat: np.ndarray, *, sentence: str, embedding: np.ndarray,
+              encoder: str | None = None) -> ConcretePolicy:
+    """Wrap already generated parameters (e.g. from tenet-eval) with the checkpoint's normaliser."""
+    spec = ckpt.spec
+    flat = np.ascontiguousarray(flat, dtype=np.float32).reshape(-1)
+    if flat.shape != (spec.param_count,):
+        raise TenetError(f"expected {spec.param_count} policy parameters, got {flat.shape[0]}")
+    if not np.all(np.isfinite(flat)):
+        raise TenetError("the hypernetwork produced non-finite policy weights for this sentence")
+    obs_mean = np.ascontiguousarray(ckpt.obs_mean, dtype=np.float32)
+    obs_std = np.ascontiguousarray(ckpt.obs_std, dtype=np.float32)
+    if not (np.all(np.isfinite(obs_mean)) and np.all(np.isfinite(obs_std)) and np.all(obs_std > 0)):
+        raise TenetError(f"checkpoint '{ckpt.path}' has a non-finite or non-positive normaliser")
+    embedding = np.asarray(embedding, dtype=np.float32).reshape(-1)
+    return ConcretePolicy(
+        sentence=sentence,
+        spec=spec,
+        flat=flat,
+        obs_mean=obs_mean,
+        obs_std=obs_std,
+        embedding=embedding,
+        nearest=nearest_training_text(ckpt, embedding),
+        suite=ckpt.suite,
+        encoder=encoder or ckpt.encoder,
+        pooling=ckpt.pooling,
+        checkpoint_path=Path(ckpt.path),
+        checkpoint_sha256=ckpt.sha256,
+    )
