@@ -1,0 +1,95 @@
+# TeNet C side: kernel unit tests (ctest) and a host harness for one generated policy header.
+#
+#   cmake -S . -B build [-DTENET_POLICY_HEADER=path/policy.h]
+#   cmake --build build -j1
+#   ctest --test-dir build --output-on-failure
+#
+# Without TENET_POLICY_HEADER only the kernel tests build. With it, also
+#   libtenet_policy.so   the header behind a plain C ABI (what tenet.codegen.cpolicy loads)
+#   tenet_policy_bench   the policy called in a C loop: `tenet_policy_bench [calls [repeats]]`
+# and ctest checks that header: NaN/Inf observations give finite actions in [-1, 1], and -O2
+# and -O3 builds give bit-identical actions.
+cmake_minimum_required(VERSION 3.16)
+project(tenet_runtime C)
+
+set(TENET_POLICY_HEADER "" CACHE FILEPATH "a header written by tenet-export (optional)")
+set(TENET_POLICY_NAME "" CACHE STRING "its --name prefix (default: read from the header)")
+option(TENET_NATIVE "compile for this CPU (-march=native)" ON)
+
+set(CMAKE_C_STANDARD 99)
+set(CMAKE_C_STANDARD_REQUIRED ON)
+set(CMAKE_C_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+# -ffp-contract=off: no fused multiply-add, so every build gives the same bits as the reference.
+set(TENET_WARN -Wall -Wextra -Wpedantic -Werror)
+set(TENET_FP -ffp-contract=off -fno-fast-math)
+if(TENET_NATIVE)
+  list(APPEND TENET_FP -march=native)
+endif()
+set(RUNTIME_DIR ${CMAKE_CURRENT_SOURCE_DIR}/runtime_c)
+
+enable_testing()
+
+# ---- kernel unit tests --------------------------------------------------------------------
+foreach(opt O2 O3)
+  add_executable(test_kernels_f32_${opt} ${RUNTIME_DIR}/tests/test_kernels_f32.c)
+  target_include_directories(test_kernels_f32_${opt} PRIVATE ${RUNTIME_DIR})
+  target_compile_options(test_kernels_f32_${opt} PRIVATE -${opt} ${TENET_WARN} ${TENET_FP})
+  add_test(NAME kernels_f32_${opt} COMMAND test_kernels_f32_${opt})
+  set_tests_properties(kernels_f32_${opt} PROPERTIES PASS_REGULAR_EXPRESSION "TENET KERNEL TESTS PASSED")
+endforeach()
+add_test(NAME kernels_f32_O2_O3_bit_identical
+         COMMAND ${CMAKE_COMMAND} -DA=$<TARGET_FILE:test_kernels_f32_O2> -DB=$<TARGET_FILE:test_kernels_f32_O3>
+                 -P ${RUNTIME_DIR}/tests/compare_digests.cmake)
+
+# ---- host harness for one generated header ------------------------------------------------
+if(TENET_POLICY_HEADER)
+  get_filename_component(_header "${TENET_POLICY_HEADER}" ABSOLUTE)
+  if(NOT EXISTS "${_header}")
+    message(FATAL_ERROR "TENET_POLICY_HEADER '${_header}' does not exist")
+  endif()
+  set(_name "${TENET_POLICY_NAME}")
+  if(NOT _name)
+    file(STRINGS "${_header}" _act_line REGEX "^static inline void [A-Za-z][A-Za-z0-9_]*_act\\(const float \\*obs")
+    if(NOT _act_line)
+      message(FATAL_ERROR "'${_header}' is not a tenet-export header (no <name>_act function)")
+    endif()
+    string(REGEX REPLACE "^static inline void ([A-Za-z][A-Za-z0-9_]*)_act\\(.*" "\\1" _name "${_act_line}")
+  endif()
+  string(TOUPPER "${_name}" _NAME)
+  set(_cfg_dir ${CMAKE_CURRENT_BINARY_DIR}/harness_config)
+  file(WRITE ${_cfg_dir}/tenet_harness_config.h
+       "#include \"${_header}\"\n"
+       "#define TENET_HARNESS_ACT ${_name}_act\n"
+       "#define TENET_HARNESS_OBS_DIM ${_NAME}_OBS_DIM\n"
+       "#define TENET_HARNESS_ACT_DIM ${_NAME}_ACT_DIM\n"
+       "#define TENET_HARNESS_PARAM_COUNT ${_NAME}_PARAM_COUNT\n")
+  message(STATUS "TeNet policy header: ${_header} (name ${_name})")
+
+  add_library(tenet_policy SHARED ${RUNTIME_DIR}/harness/policy_shlib.c)
+  set_target_properties(tenet_policy PROPERTIES C_VISIBILITY_PRESET hidden)
+  target_include_directories(tenet_policy PRIVATE ${_cfg_dir} ${RUNTIME_DIR}/harness)
+  target_compile_options(tenet_policy PRIVATE -O3 ${TENET_WARN} ${TENET_FP})
+  set_property(TARGET tenet_policy APPEND PROPERTY OBJECT_DEPENDS "${_header}")
+
+  foreach(opt O2 O3)
+    if(opt STREQUAL "O3")
+      set(_exe tenet_policy_bench)
+    else()
+      set(_exe tenet_policy_bench_${opt})
+    endif()
+    add_executable(${_exe} ${RUNTIME_DIR}/harness/policy_bench.c)
+    target_include_directories(${_exe} PRIVATE ${_cfg_dir} ${RUNTIME_DIR}/harness)
+    target_compile_options(${_exe} PRIVATE -${opt} ${TENET_WARN} ${TENET_FP})
+    set_property(TARGET ${_exe} APPEND PROPERTY OBJECT_DEPENDS "${_header}")
+  endforeach()
+  add_test(NAME policy_finite_clipped_actions COMMAND tenet_policy_bench --check)
+  add_test(NAME policy_O2_O3_bit_identical
+           COMMAND ${CMAKE_COMMAND} -DA=$<TARGET_FILE:tenet_policy_bench_O2> -DB=$<TARGET_FILE:tenet_policy_bench>
+                   -P ${RUNTIME_DIR}/tests/compare_digests.cmake)
+  add_test(NAME policy_bench_smoke COMMAND tenet_policy_bench 1000 3)
+  set_tests_properties(policy_bench_smoke PROPERTIES PASS_REGULAR_EXPRESSION "us_per_call_median")
+endif()
