@@ -138,12 +138,8 @@ def train(args: TrainArgs, command: str) -> Path:
         raise TenetError("--steps, --episodes, --batch-per-task and --tasks-per-step must be positive")
     limit_threads(args.threads)
     suite = get_suite(args.suite)
-    out = Path(args.out or f"runs/{suite.name}-s{args.seed}.safetensors")
-    if not out.parent.exists():
-        raise TenetError(f"output directory '{out.parent}' does not exist")
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
-    encoder = load_encoder(args.encoder, args.pooling)
 
     # ---- data: demos and description embeddings ----------------------------------------------
     tasks = list(suite.train_tasks)
@@ -151,6 +147,12 @@ def train(args: TrainArgs, command: str) -> Path:
         tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
         for t in tasks:
             suite.check_task(t)
+    out = Path(args.out or f"runs/{suite.name}-s{args.seed}.safetensors")
+    if not args.out:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    if not out.parent.is_dir():
+        raise TenetError(f"output directory '{out.parent}' does not exist")
+    encoder = load_encoder(args.encoder, args.pooling)
     demos = load_demos(suite, args.episodes, dart_sigma=args.dart, seed=args.data_seed, tasks=tasks,
                        workers=args.workers, progress=args.progress)
     task_pos = {name: i for i, name in enumerate(tasks)}

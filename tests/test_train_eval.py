@@ -1,0 +1,116 @@
+"""tenet-train and tenet-eval end to end on tiny budgets, and their answers to bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from safetensors import safe_open
+
+from tenet.evaluate import main as eval_main
+from tenet.train import main as train_main
+
+TINY = ["--suite", "mt10", "--tasks", "reach-v3,drawer-close-v3", "--episodes", "1", "--batch-per-task", "64",
+        "--eval-every", "0", "--workers", "1", "--no-progress"]
+
+
+def run(main, argv: list[str]) -> int:
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    return int(exit_info.value.code or 0)
+
+
+@pytest.fixture(scope="module")
+def tiny_ckpt(tmp_path_factory):
+    out = tmp_path_factory.mktemp("train") / "tiny.safetensors"
+    assert run(train_main, [*TINY, "--steps", "120", "--out", str(out)]) == 0
+    return out
+
+
+def tensors(path) -> dict[str, np.ndarray]:
+    with safe_open(str(path), framework="np") as f:
+        return {k: f.get_tensor(k) for k in f.keys()}
+
+
+def test_short_training_lowers_the_loss(tiny_ckpt):
+    with safe_open(str(tiny_ckpt), framework="np") as f:
+        config = json.loads(f.metadata()["tenet_config"])
+    history = config["metrics"]["history"]
+    assert history[0]["step"] == 0 and history[-1]["step"] == 119
+    assert history[-1]["loss/mse"] < 0.5 * history[0]["loss/mse"]
+    assert config["suite"] == "mt10" and config["encoder"] == "minilm"
+    assert config["command"].startswith("tenet-train ")
+    assert set(config["train_text_tasks"]) == {"reach-v3", "drawer-close-v3"}
+
+
+def test_training_is_deterministic_for_a_seed(tiny_ckpt, tmp_path):
+    again = tmp_path / "again.safetensors"
+    assert run(train_main, [*TINY, "--steps", "120", "--out", str(again)]) == 0
+    a, b = tensors(tiny_ckpt), tensors(again)
+    assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def test_evaluation_runs_and_writes_json(tiny_ckpt, tmp_path, capsys):
+    out = tmp_path / "eval.json"
+    argv = ["--checkpoint", str(tiny_ckpt), "--tasks", "reach-v3", "--episodes", "1", "--levels", "L0,L2",
+            "--json", str(out)]
+    assert run(eval_main, argv) == 0
+    result = json.loads(out.read_text())
+    assert set(result["per_task"]) == {"reach-v3"} and 0.0 <= result["mean_success"] <= 1.0
+    assert set(result["levels"]) == {"L0", "L2"}
+    assert result["settings"]["episodes"] == 1 and result["settings"]["suite"] == "mt10"
+    assert "reach-v3" in capsys.readouterr().out  # the table
+
+
+def test_free_form_instruction_on_one_task(tiny_ckpt, tmp_path):
+    out = tmp_path / "one.json"
+    argv = ["--checkpoint", str(tiny_ckpt), "--instruction", "please close that drawer", "--task",
+            "drawer-close-v3", "--episodes", "1", "--json", str(out)]
+    assert run(eval_main, argv) == 0
+    assert list(json.loads(out.read_text())["per_task"]) == ["drawer-close-v3"]
+
+
+@pytest.mark.parametrize(
+    "main,argv,message",
+    [
+        (train_main, ["--suite", "mt99"], "unknown suite"),
+        (train_main, ["--suite", "mt10", "--tasks", "fly-v3"], "unknown task"),
+        (train_main, ["--suite", "mt10", "--encoder", "/no/such/encoder"], "does not exist"),
+        (train_main, ["--suite", "mt10", "--out", "/no/such/dir/x.safetensors"], "does not exist"),
+        (eval_main, ["--checkpoint", "/no/such.safetensors"], "does not exist"),
+        (eval_main, ["--levels", "L7"], "unknown level"),
+        (eval_main, ["--instruction", "x"], "go together"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(main, argv, message, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # a default --out would create runs/ here
+    assert run(main, argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0] and "Traceback" not in err[0]
+
+
+@pytest.mark.parametrize(
+    "argv,message",
+    [
+        (["--instruction", "   ", "--task", "reach-v3"], "empty"),
+        (["--instruction", "reach", "--task", "fly-v3"], "unknown task"),
+        (["--suite", "nope"], "unknown suite"),
+        (["--encoder", "/no/such/encoder"], "does not exist"),
+    ],
+)
+def test_bad_eval_input_with_a_checkpoint(tiny_ckpt, argv, message, capsys):
+    assert run(eval_main, ["--checkpoint", str(tiny_ckpt), "--episodes", "1", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
+
+
+def test_corrupt_checkpoint_through_the_real_entry_point(tmp_path):
+    bad = tmp_path / "bad.safetensors"
+    bad.write_bytes(b"\x00" * 64)
+    proc = subprocess.run([sys.executable, "-m", "tenet.evaluate", "--checkpoint", str(bad)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "corrupt" in proc.stderr
