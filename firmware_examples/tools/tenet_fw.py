@@ -92,8 +92,8 @@ def export_header(out_path: str) -> str | None:
     os.makedirs(os.path.dirname(out_path), exist_ok=True)
     done = subprocess.run(["tenet-export", EXPORT_SENTENCE, "-o", out_path], capture_output=True, text=True)
     if done.returncode != 0 or not os.path.exists(out_path):
-        print(f"tenet-export failed ({done.stderr.strip().splitlines()[-1:] or done.returncode}); "
-              "using the sample header", flush=True)
+        reason = (done.stderr.strip().splitlines() or [f"exit status {done.returncode}"])[-1]
+        print(f"tenet-export failed ({reason}); using the sample header", flush=True)
         return None
     return out_path
 
@@ -285,8 +285,13 @@ def parse_bench(output: str) -> dict[str, object]:
     empty, loops, spin1, spin2, runs, policy = (int(v) for v in found.groups()[1:])
     if spin2 <= spin1:
         raise FirmwareError(f"the {counter} counter does not advance with instructions (is -icount on?)")
-    per_unit = 2 * loops / (spin2 - spin1)
-    return {"counter": counter, "instructions_per_unit": round(per_unit, 3), "runs": runs,
+    measured = 2 * loops / (spin2 - spin1)
+    # Each reading is quantised to one unit, so the ratio is known to +-measured/(spin2-spin1);
+    # a whole number inside that band (a timer on the CPU clock divided by an integer) is taken.
+    nearest = round(measured)
+    per_unit = float(nearest) if abs(measured - nearest) <= 1.01 * measured / (spin2 - spin1) else measured
+    return {"counter": counter, "instructions_per_unit": round(per_unit, 3),
+            "instructions_per_unit_measured": round(measured, 4), "runs": runs,
             "instructions_per_inference": round((policy - empty) * per_unit / runs)}
 
 

@@ -1,0 +1,133 @@
+"""Firmware examples under QEMU: the policy header built for Cortex-M4F and RISC-V reproduces the
+host build's actions bit for bit, a wrong expected value is reported and fails the run, and the
+instruction counter calibration holds. Skipped (with the apt-get line) only where the cross
+toolchains or QEMU are missing; CI installs them."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+TOOLS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "firmware_examples", "tools")
+sys.path.insert(0, TOOLS)
+import make_sample_policy  # noqa: E402
+import tenet_fw  # noqa: E402
+
+QEMU_TARGETS = ["cortex-m4f-an386", "riscv32-virt"]
+
+
+def require(targets: list[str]) -> None:
+    missing = tenet_fw.missing_requirements(targets)
+    if missing:
+        pytest.skip(tenet_fw.missing_message(missing))
+
+
+@pytest.fixture(scope="module")
+def gen_dir(tmp_path_factory: pytest.TempPathFactory) -> str:
+    """Sample header + recorded observations + host-build actions, made once."""
+    if shutil.which("cc") is None:
+        pytest.skip("no host C compiler: install with `apt-get install -y gcc`")
+    out = str(tmp_path_factory.mktemp("gen"))
+    tenet_fw.prepare(None, tenet_fw.DEFAULT_OBS, out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def builds(tmp_path_factory: pytest.TempPathFactory, gen_dir: str) -> dict[str, tenet_fw.Build]:
+    require(QEMU_TARGETS)
+    root = tmp_path_factory.mktemp("fw")
+    return {t: tenet_fw.build(t, str(root / t), gen_dir) for t in QEMU_TARGETS}
+
+
+@pytest.mark.parametrize("target", QEMU_TARGETS)
+def test_firmware_matches_host_bit_for_bit(builds: dict[str, tenet_fw.Build], target: str) -> None:
+    built = builds[target]
+    run = tenet_fw.run_qemu(built.qemu, built.fw_elf, timeout=60)
+    assert run.returncode == 0, run.output[-2000:]
+    assert tenet_fw.MAGIC in run.output
+    assert run.output.count("act ") >= 24  # every recorded step printed its action vector
+    sizes = tenet_fw.elf_sizes(built.fw_elf)
+    weights = 4 * 43652  # the sample policy's float32 parameters must sit in read-only flash
+    assert sizes["rodata"] >= weights and sizes["ram_bytes"] < weights
+
+
+def test_corrupted_expected_value_fails(tmp_path, gen_dir: str) -> None:
+    require(["cortex-m4f-an386"])
+    bad = str(tmp_path / "gen")
+    tenet_fw.prepare(None, tenet_fw.DEFAULT_OBS, bad, corrupt=(3, 2))
+    built = tenet_fw.build("cortex-m4f-an386", str(tmp_path / "b"), bad)
+    run = tenet_fw.run_qemu(built.qemu, built.fw_elf, timeout=60)
+    assert run.returncode not in (0, None), run.output[-2000:]
+    assert tenet_fw.MAGIC not in run.output
+    assert "MISMATCH step 3 index 2" in run.output
+    assert "1 of 96 action entries differ" in run.output
+
+
+@pytest.mark.parametrize("target", QEMU_TARGETS)
+def test_instruction_counter_calibration(builds: dict[str, tenet_fw.Build], target: str) -> None:
+    built = builds[target]
+    run = tenet_fw.run_qemu(built.qemu, built.bench_elf, icount=True, timeout=60)
+    assert run.returncode == 0, run.output[-2000:]
+    bench = tenet_fw.parse_bench(run.output)
+    if target.startswith("cortex"):
+        # mps2 SysTick runs at 25 MHz: with -icount shift=0 (1 ns per instruction) one tick is 40
+        assert bench["counter"] == "systick" and bench["instructions_per_unit"] == 40.0
+    else:
+        assert bench["counter"] == "minstret" and bench["instructions_per_unit"] == 1.0
+    # at least one multiply and one add per weight
+    assert bench["instructions_per_inference"] > 2 * 43652
+
+
+def test_missing_toolchain_names_the_package(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(tenet_fw.shutil, "which", lambda name: None)
+    missing = tenet_fw.missing_requirements(["cortex-m4f-an386", "riscv32-virt"])
+    message = tenet_fw.missing_message(missing)
+    for package in ("gcc-arm-none-eabi", "qemu-system-arm", "gcc-riscv64-unknown-elf", "qemu-system-misc"):
+        assert package in message
+    assert message.count("apt-get install -y") == 1
+
+
+def test_sample_header_is_deterministic_and_strict_c99(tmp_path) -> None:
+    sizes = [39, 256, 128, 4]
+    text = make_sample_policy.render("tenet_policy", sizes, 0, tenet_fw.DEFAULT_OBS, "cmd")
+    assert text == make_sample_policy.render("tenet_policy", sizes, 0, tenet_fw.DEFAULT_OBS, "cmd")
+    assert "#define TENET_POLICY_PARAM_COUNT 43652" in text
+    compilers = [c for c in ("gcc", "clang") if shutil.which(c)]
+    if not compilers:
+        pytest.skip("no gcc or clang")
+    (tmp_path / "p.h").write_text(text)
+    (tmp_path / "t.c").write_text('#include "p.h"\nint main(void) { float o[39] = {0}, a[4];\n'
+                                  '    tenet_policy_act(o, a); return !(a[0] >= -1.0f && a[0] <= 1.0f); }\n')
+    for cc in compilers:
+        subprocess.run([cc, "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-ffp-contract=off",
+                        str(tmp_path / "t.c"), "-o", str(tmp_path / cc)], check=True)
+        subprocess.run([str(tmp_path / cc)], check=True)
+
+
+FAULTING_POLICY = """#define TENET_POLICY_OBS_DIM 39
+#define TENET_POLICY_ACT_DIM 4
+#define TENET_POLICY_PARAM_COUNT 0
+static inline void tenet_policy_act(const float *obs, float *act)
+{
+    (void)obs;
+    act[0] = *(volatile const float *)0xFFFFFFF0u; /* nothing is mapped there */
+}
+"""
+
+
+@pytest.mark.parametrize("target", QEMU_TARGETS)
+def test_fault_exits_nonzero_instead_of_hanging(tmp_path, gen_dir: str, target: str) -> None:
+    require([target])
+    data = tmp_path / "gen"
+    data.mkdir()
+    for name in ("tenet_obs.h", "tenet_expected.h"):
+        shutil.copy(os.path.join(gen_dir, name), data / name)
+    (data / "tenet_policy.h").write_text(FAULTING_POLICY)
+    built = tenet_fw.build(target, str(tmp_path / "b"), str(data))
+    run = tenet_fw.run_qemu(built.qemu, built.fw_elf, timeout=30)
+    assert run.returncode not in (0, None), run.output[-2000:]
+    assert ("TENET FAULT" if target.startswith("cortex") else "RISCV fault") in run.output
