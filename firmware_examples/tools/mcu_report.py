@@ -15,10 +15,19 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import tenet_fw  # noqa: E402  (sibling module)
+
+
+def header_precision(path: str) -> str:
+    """'float32' or 'int8' from the header comment (tenet-export writes `Precision: ...`)."""
+    with open(path) as handle:
+        head = handle.read(8000)
+    found = re.search(r"Precision:?\s+(float32|f32|int8)", head)
+    return {"f32": "float32"}.get(found.group(1), found.group(1)) if found else "unknown"
 
 
 def measure(header: str | None, targets: list[str] | None = None,
@@ -32,11 +41,13 @@ def measure(header: str | None, targets: list[str] | None = None,
         raise tenet_fw.FirmwareError(tenet_fw.missing_message(missing))
     gen_dir = os.path.join(build_root, "gen")
     tenet_fw.prepare(header, obs, gen_dir)
+    precision = header_precision(os.path.join(gen_dir, "tenet_policy.h"))
     results = []
     for target in chosen:
         result = tenet_fw.measure_target(target, build_root, gen_dir, bench=True)
         result.pop("output")
         result["policy_header"] = header or "sample"
+        result["precision"] = precision
         results.append(result)
     return results
 
