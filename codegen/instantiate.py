@@ -14,10 +14,11 @@ import numpy as np
 from tenet.errors import TenetError
 
 # Below this cosine similarity to every training description we call the sentence an
-# extrapolation. Measured with all-MiniLM-L6-v2 on the MT50 descriptions (see
-# tests/test_export.py::test_extrapolation_threshold_separates): held-out paraphrases of a
-# training task score 0.55-0.95 against their nearest training description, sentences about
-# other things ("bake a chocolate cake", "what is the weather") 0.05-0.25. 0.4 sits between.
+# extrapolation. Measured with all-MiniLM-L6-v2 against the MT50 training (l0) descriptions
+# (tests/test_export_cli.py::test_extrapolation_threshold_separates re-checks it on MT10): the
+# 1250 held-out phrasings (l0_test, l1, l2) score 0.46-0.99 (5th percentile 0.61) against their
+# nearest training description, ten unrelated sentences ("bake a chocolate cake", "what is the
+# weather today", ...) 0.13-0.33. 0.4 sits in the gap.
 EXTRAPOLATION_COSINE = 0.4
 
 
@@ -110,7 +111,7 @@ def check_dimensions(ckpt) -> None:
 def _suite_dims(suite: str) -> tuple[int, int] | None:
     """(obs_dim, act_dim) of a known suite without building its envs; None for unknown suites."""
     if suite in ("mt10", "mt50", "ml1-pick-place"):
-        # constants of tenet.suites.metaworld; importing that module would pull in gymnasium
+        # module constants: importing tenet.suites.metaworld costs ~0.3 s and builds no env
         from tenet.suites import metaworld as mw
 
         return mw.OBS_DIM, mw.ACT_DIM
