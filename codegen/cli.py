@@ -57,6 +57,12 @@ def check_output(output: Path) -> Path:
         raise TenetError(f"output directory '{parent}' does not exist")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise TenetError(f"output directory '{parent}' is not writable")
+    try:  # probe now (root passes os.access everywhere), not after seconds of work
+        fd, probe = tempfile.mkstemp(prefix=f".{output.name}.", suffix=".tmp", dir=parent)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise TenetError(f"output directory '{parent}' is not writable ({exc.strerror})") from None
     return output
 
 
