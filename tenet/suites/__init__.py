@@ -12,7 +12,7 @@ from functools import lru_cache
 from tenet.errors import TenetError
 from tenet.suites.base import LEVELS, SPLITS, Suite
 
-SUITE_NAMES = ("mt10", "mt50", "ml1-pick-place")
+SUITE_NAMES = ("mt10", "mt50", "ml1-pick-place", "cheetah-vel", "cheetah-dir", "ant-dir")
 
 
 @lru_cache(maxsize=None)
@@ -24,6 +24,10 @@ def get_suite(name: str) -> Suite:
         return mw.MTSuite(name, mw.mt_task_names(name))
     if name == "ml1-pick-place":
         return mw.ML1PickPlaceSuite()
+    if name in ("cheetah-vel", "cheetah-dir", "ant-dir"):
+        from tenet.suites import locomotion
+
+        return locomotion.make_suite(name)
     raise TenetError(f"unknown suite {name!r} (expected one of {', '.join(SUITE_NAMES)})")
 
 
