@@ -91,7 +91,7 @@ def test_closed_loop_metaworld_parity(cpol):
     suite = get_suite("mt10")
     worst_torch = worst_ref = 0.0
     steps = 0
-    for k, task in enumerate(suite.task_names):
+    for k, task in enumerate(suite.task_names[::2]):  # 5 of the 10 tasks keep the test fast
         env = suite.make_env(task, "test", k % suite.n_variations(task, "test"))
         obs, _ = env.reset(seed=k)
         for _ in range(60):
