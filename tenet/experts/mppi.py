@@ -1,0 +1,162 @@
+"""MPPI expert for the locomotion suites: plans with the true simulator, batched in C.
+
+No expert data can be downloaded here and goal-conditioned RL costs hours of CPU, so the expert
+is a sampling planner that uses the env's own MuJoCo model.  Each control step:
+
+1. copy the env's full physics state (`mj_getState(..., mjSTATE_FULLPHYSICS)`);
+2. sample N action sequences of H control steps around the current plan, with AR(1) noise in
+   time (eps_h = rho eps_{h-1} + sqrt(1 - rho^2) w_h, times sigma) so the samples are smooth gaits
+   rather than white jitter; sample 0 is the plan itself;
+3. roll them all out in one `mujoco.rollout.rollout` call (C, one thread, frame_skip physics steps
+   per control step), score each with the task reward (`env.unwrapped.task_reward`, the env's own
+   formula minus the tiny ant contact cost) plus planning-only shaping: a penalty on cheetah pitch
+   beyond `max_pitch` (a flipped cheetah can still "run" on its back) and, for the ant, a fixed
+   penalty on every step after the torso leaves the healthy band or tips over (the real episode
+   would have terminated);
+4. re-weight: w = softmax(beta (R - max R) / std R), plan = sum w A; repeat `iterations` times;
+5. execute plan[0] (clipped to [-1, 1]) and shift the plan by one step (warm start).
+
+The plan is reset whenever the env's MuJoCo time goes back to 0 (a new episode) or the env object
+changes, so one expert serves consecutive episodes.  Settings per suite are DESIGN.md §4's measured
+ones; cost and tracking measured here are in `tenet/suites/locomotion.py`'s report and the tests.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from tenet.errors import TenetError
+from tenet.suites.locomotion import ANT_HEALTHY_Z as _ANT_HEALTHY_Z
+
+STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS  # [time, qpos, qvel, act, plugin]
+
+
+@dataclass(frozen=True)
+class MPPIConfig:
+    samples: int = 64  # N sampled sequences per iteration
+    horizon: int = 20  # H control steps (1 s of simulated time at dt = 0.05)
+    iterations: int = 2  # re-sampling rounds per control step
+    sigma: float = 0.35  # noise std in action units (actions live in [-1, 1])
+    rho: float = 0.6  # AR(1) correlation between consecutive control steps
+    beta: float = 5.0  # inverse temperature, in units of the batch's return std
+    max_pitch: float = 1.0  # cheetah: |rooty| beyond this (rad) is penalised ...
+    flip_penalty: float = 2.0  # ... by this much per step per radian
+    min_up_z: float = 0.3  # ant: torso z-axis . world up below this counts as fallen
+    fall_penalty: float = 5.0  # ant: reward of every step after a fall
+    seed: int = 0
+
+
+# DESIGN.md §4: Cheetah-Vel N=64 H=20 x2 tracks within 0.1 m/s at ~12 CPU-s/episode; Cheetah-Dir
+# needs more samples (N=96) for ~1000-1370 returns; Ant-Dir N=32 H=12 gives ~530-660 at
+# ~12 CPU-s/episode (N=64 H=15: ~830-920 at ~31 CPU-s), the cheaper one fits the collection budget.
+SUITE_CONFIGS = {
+    "cheetah-vel": MPPIConfig(),
+    "cheetah-dir": MPPIConfig(samples=96),
+    "ant-dir": MPPIConfig(samples=32, horizon=12),
+}
+
+
+class MPPIExpert:
+    """`act(obs, env)` -> planned action in [-1, 1], float64 (act_dim,); reads env's MuJoCo state."""
+
+    def __init__(self, config: MPPIConfig = MPPIConfig()):
+        if config.samples < 2 or config.horizon < 1 or config.iterations < 1:
+            raise TenetError("MPPI needs samples >= 2, horizon >= 1 and iterations >= 1")
+        if not 0.0 <= config.rho < 1.0:
+            raise TenetError(f"MPPI rho must be in [0, 1) (got {config.rho})")
+        self.config = config
+        self.rng = np.random.default_rng(config.seed)
+        self._env_id: int | None = None
+        self._last_time = -1.0
+        self.plan: np.ndarray | None = None  # (H, nu)
+
+    @classmethod
+    def for_suite(cls, suite_name: str, **overrides: Any) -> "MPPIExpert":
+        """The expert with a suite's default settings, optionally overridden field by field."""
+        try:
+            config = SUITE_CONFIGS[suite_name]
+        except KeyError:
+            raise TenetError(f"no MPPI settings for suite {suite_name!r}") from None
+        return cls(replace(config, **overrides))
+
+    # -- episode bookkeeping ----------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the warm-start plan (called automatically at each new episode)."""
+        self.plan = None
+
+    def _bind(self, raw: Any) -> None:
+        """(Re)allocate buffers for this env's model; detect a new episode."""
+        m, d = raw.model, raw.data
+        new_env = id(raw) != self._env_id
+        if new_env:
+            self._env_id = id(raw)
+            self._model = m
+            self._data = [mujoco.MjData(m)]  # one MjData = rollouts on the calling thread
+            self._fs = int(raw.frame_skip)
+            self._nstate = mujoco.mj_stateSize(m, STATE_SPEC)
+            self._s0 = np.zeros(self._nstate)
+            c = self.config
+            self._states = np.zeros((c.samples, c.horizon * self._fs, self._nstate))
+        if new_env or d.time < self._last_time or d.time == 0.0 or self.plan is None:
+            self.plan = np.zeros((self.config.horizon, m.nu))
+        self._last_time = float(d.time)
+
+    # -- planning ---------------------------------------------------------------------------------
+    def noise(self, nu: int) -> np.ndarray:
+        """AR(1)-correlated Gaussian noise, (N, H, nu), stationary std sigma."""
+        c = self.config
+        w = self.rng.standard_normal((c.samples, c.horizon, nu))
+        eps = np.empty_like(w)
+        eps[:, 0] = w[:, 0]
+        k = np.sqrt(1.0 - c.rho**2)
+        for h in range(1, c.horizon):
+            eps[:, h] = c.rho * eps[:, h - 1] + k * w[:, h]
+        return c.sigma * eps
+
+    def score(self, raw: Any, qpos0: np.ndarray, qpos: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Planning return of each sample: task reward + shaping; qpos (N, H, nq) after each step."""
+        c = self.config
+        prev = np.concatenate([np.broadcast_to(qpos0, (qpos.shape[0], 1, qpos.shape[2])), qpos[:, :-1]], 1)
+        r = raw.task_reward(raw.velocity(prev, qpos), actions)  # (N, H)
+        if raw.kind == "cheetah":
+            r = r - c.flip_penalty * np.maximum(np.abs(qpos[..., 2]) - c.max_pitch, 0.0)
+        elif raw.kind == "ant":
+            z = qpos[..., 2]
+            quat = qpos[..., 3:7]  # (w, x, y, z)
+            up_z = 1.0 - 2.0 * (quat[..., 1] ** 2 + quat[..., 2] ** 2)  # torso z-axis . world up
+            lo, hi = _ANT_HEALTHY_Z
+            bad = np.cumsum((z < lo) | (z > hi) | (up_z < c.min_up_z), axis=1) > 0
+            r = np.where(bad, -c.fall_penalty, r)
+        else:
+            raise TenetError(f"MPPI does not know env kind {raw.kind!r}")
+        return r.sum(axis=1)
+
+    def act(self, obs: np.ndarray, env: Any) -> np.ndarray:
+        raw = env.unwrapped
+        self._bind(raw)
+        c, m, fs = self.config, self._model, self._fs
+        mujoco.mj_getState(m, raw.data, self._s0, STATE_SPEC)
+        warm = raw.data.qacc_warmstart.copy()[None]
+        qpos0 = raw.data.qpos.copy()
+        q = slice(1, 1 + m.nq)  # qpos inside a FULLPHYSICS state (after time)
+        for _ in range(c.iterations):
+            actions = np.clip(self.plan[None] + self.noise(m.nu), -1.0, 1.0)  # (N, H, nu)
+            actions[0] = self.plan
+            ctrl = np.repeat(actions, fs, axis=1)  # (N, H * fs, nu): zero-order hold
+            rollout.rollout(m, self._data, self._s0[None], ctrl, initial_warmstart=warm,
+                            state=self._states)
+            qpos = self._states[:, fs - 1::fs, q]  # (N, H, nq) after each control step
+            ret = self.score(raw, qpos0, qpos, actions)
+            z = c.beta * (ret - ret.max()) / (ret.std() + 1e-8)
+            w = np.exp(z)
+            w /= w.sum()
+            self.plan = np.tensordot(w, actions, axes=1)  # (H, nu)
+        action = np.clip(self.plan[0], -1.0, 1.0).copy()
+        self.plan = np.concatenate([self.plan[1:], self.plan[-1:]], axis=0)  # warm start
+        return action
+
