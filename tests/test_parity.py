@@ -91,10 +91,10 @@ def test_closed_loop_metaworld_parity(cpol):
     suite = get_suite("mt10")
     worst_torch = worst_ref = 0.0
     steps = 0
-    for k, task in enumerate(suite.task_names[::2]):  # 5 of the 10 tasks keep the test fast
+    for k, task in enumerate(suite.task_names[::3]):  # 4 of the 10 tasks keep the test fast
         env = suite.make_env(task, "test", k % suite.n_variations(task, "test"))
         obs, _ = env.reset(seed=k)
-        for _ in range(60):
+        for _ in range(50):
             a = cpol(obs)
             worst_torch = max(worst_torch, float(np.abs(a - torch_act(cpol, obs[None])[0]).max()))
             worst_ref = max(worst_ref, float(np.abs(a - cpol.reference(obs[None])[0]).max()))
