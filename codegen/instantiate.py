@@ -115,7 +115,13 @@ def _suite_dims(suite: str) -> tuple[int, int] | None:
         from tenet.suites import metaworld as mw
 
         return mw.OBS_DIM, mw.ACT_DIM
-    return None
+    from tenet.suites import get_suite
+
+    try:
+        suite_obj = get_suite(suite)
+    except TenetError:
+        return None  # a suite this install does not know: nothing to check against
+    return int(suite_obj.obs_dim), int(suite_obj.act_dim)
 
 
 def load(checkpoint: str | Path):
