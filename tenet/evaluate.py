@@ -13,6 +13,8 @@ import os
 import shlex
 import sys
 import time
+from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Callable
 
@@ -77,19 +79,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="torch, or c: the exported C policy drives the env and torch is compared each step")
     p.add_argument("--seed", type=int, default=0, help="evaluation seed (default: 0)")
     p.add_argument("--json", default=None, help="write results as JSON to this path")
-    p.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads per process (default: 1)")
+    p.add_argument("--workers", type=int, default=1, help="evaluation processes, one task at a time each (default: 1)")
     return p
 
 
 def evaluate(args: argparse.Namespace) -> dict:
     from tenet.checkpoint import load_checkpoint
     from tenet.cli import limit_threads
-    from tenet.policy import TorchPolicy
     from tenet.suites import get_suite
     from tenet.text import check_instruction, load_encoder
 
-    if args.episodes <= 0:
-        raise TenetError("--episodes must be positive")
+    if args.episodes <= 0 or args.workers <= 0:
+        raise TenetError("--episodes and --workers must be positive")
     if (args.instruction is None) != (args.task is None):
         raise TenetError("--instruction and --task go together")
     if args.json:
@@ -116,42 +118,21 @@ def evaluate(args: argparse.Namespace) -> dict:
         sentence_sets = {lvl: {t: suite.descriptions(t, LEVELS[lvl]) for t in tasks} for lvl in levels}
     encoder = load_encoder(args.encoder or ckpt.encoder, ckpt.pooling)
 
-    c_factory = None
-    if args.backend == "c":
-        # The only place tenet/ reaches into the exporter: the C backend is the exporter's product.
-        from tenet.codegen.cpolicy import make_c_policy as c_factory
-
-    results: dict = {"levels": {}}
+    jobs = [
+        Job(level=level, task=task, texts=per_task[task], embeddings=encoder.embed(per_task[task], prog=PROG),
+            episodes=args.episodes, seed=args.seed, backend=args.backend, checkpoint=str(ckpt.path),
+            suite=suite.name)
+        for level, per_task in sentence_sets.items()
+        for task in tasks
+    ]
+    results: dict = {"levels": {lvl: {"per_task": {}, "detail": {}} for lvl in sentence_sets}}
     started = time.time()
-    for level, per_task in sentence_sets.items():
-        per_task_rate, per_task_detail = {}, {}
-        for task in tasks:
-            texts = per_task[task]
-            thetas = ckpt.instantiate(encoder.embed(texts, prog=PROG))
-            torch_policies = [TorchPolicy(ckpt.spec, th, ckpt.obs_mean, ckpt.obs_std) for th in thetas]
-            max_delta = {"value": 0.0}
-            if c_factory is None:
-                policies = [torch_policies[e % len(texts)].act for e in range(args.episodes)]
-            else:
-                c_policies = [c_factory(ckpt, emb) for emb in encoder.embed(texts, prog=PROG)]
-                policies = [_compared(c_policies[e % len(texts)], torch_policies[e % len(texts)].act, max_delta)
-                            for e in range(args.episodes)]
-            episodes = run_episodes(suite, task, policies, seed=args.seed)
-            rate = float(np.mean([r["success"] for r in episodes]))
-            per_task_rate[task] = rate
-            per_task_detail[task] = {
-                "success": rate,
-                "mean_steps": float(np.mean([r["steps"] for r in episodes])),
-                "mean_return": float(np.mean([r["return"] for r in episodes])),
-            }
-            if c_factory is not None:
-                per_task_detail[task]["max_abs_action_delta_c_vs_torch"] = max_delta["value"]
-            print(f"{PROG}: [{level}] {task:<28s} success {rate:.2f}", file=sys.stderr, flush=True)
-        results["levels"][level] = {
-            "mean_success": float(np.mean(list(per_task_rate.values()))),
-            "per_task": per_task_rate,
-            "detail": per_task_detail,
-        }
+    for job, detail in zip(jobs, _map(run_job, jobs, args.workers, args.threads)):
+        results["levels"][job.level]["per_task"][job.task] = detail["success"]
+        results["levels"][job.level]["detail"][job.task] = detail
+        print(f"{PROG}: [{job.level}] {job.task:<28s} success {detail['success']:.2f}", file=sys.stderr, flush=True)
+    for level in results["levels"].values():
+        level["mean_success"] = float(np.mean(list(level["per_task"].values())))
     first = next(iter(results["levels"].values()))
     results.update(
         mean_success=first["mean_success"],
@@ -159,13 +140,82 @@ def evaluate(args: argparse.Namespace) -> dict:
         settings={
             "checkpoint": str(ckpt.path), "checkpoint_sha256": ckpt.sha256, "suite": suite.name,
             "encoder": encoder.id, "levels": list(sentence_sets), "episodes": args.episodes,
-            "seed": args.seed, "backend": args.backend, "split": "test",
+            "seed": args.seed, "backend": args.backend, "split": "test", "workers": args.workers,
             "instruction": args.instruction, "task": args.task,
             "command": "tenet-eval " + " ".join(shlex.quote(a) for a in args.argv),
         },
         eval_seconds=round(time.time() - started, 1),
     )
     return results
+
+
+@dataclass
+class Job:
+    """One (level, task) cell of the evaluation: its sentences, their embeddings and the budget."""
+
+    level: str
+    task: str
+    texts: list[str]
+    embeddings: np.ndarray
+    episodes: int
+    seed: int
+    backend: str
+    checkpoint: str
+    suite: str
+
+
+@lru_cache(maxsize=2)
+def _checkpoint(path: str):
+    from tenet.checkpoint import load_checkpoint
+
+    return load_checkpoint(path)
+
+
+def run_job(job: Job) -> dict:
+    """Roll out one cell: sentence e mod n and test variation e mod n_variations for episode e."""
+    from tenet.policy import TorchPolicy
+    from tenet.suites import get_suite
+
+    ckpt = _checkpoint(job.checkpoint)
+    suite = get_suite(job.suite)
+    thetas = ckpt.instantiate(job.embeddings)
+    n = len(job.texts)
+    torch_policies = [TorchPolicy(ckpt.spec, th, ckpt.obs_mean, ckpt.obs_std) for th in thetas]
+    max_delta = {"value": 0.0}
+    if job.backend == "c":
+        # The only place tenet/ reaches into the exporter: the C backend is the exporter's product.
+        from tenet.codegen.cpolicy import make_c_policy
+
+        c_policies = [make_c_policy(ckpt, emb, sentence=text) for emb, text in zip(job.embeddings, job.texts)]
+        policies = [_compared(c_policies[e % n], torch_policies[e % n].act, max_delta) for e in range(job.episodes)]
+    else:
+        policies = [torch_policies[e % n].act for e in range(job.episodes)]
+    episodes = run_episodes(suite, job.task, policies, seed=job.seed)
+    detail = {
+        "success": float(np.mean([r["success"] for r in episodes])),
+        "mean_steps": float(np.mean([r["steps"] for r in episodes])),
+        "mean_return": float(np.mean([r["return"] for r in episodes])),
+    }
+    if job.backend == "c":
+        detail["max_abs_action_delta_c_vs_torch"] = max_delta["value"]
+    return detail
+
+
+def _map(fn, jobs: list, workers: int, threads: int):
+    """Run jobs in order, inline or on a pool of spawned worker processes (one torch thread each)."""
+    if workers <= 1 or len(jobs) <= 1:
+        yield from map(fn, jobs)
+        return
+    import multiprocessing as mp
+
+    with mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=_init_worker, initargs=(threads,)) as pool:
+        yield from pool.imap(fn, jobs)
+
+
+def _init_worker(threads: int) -> None:
+    from tenet.cli import limit_threads
+
+    limit_threads(threads)
 
 
 def _compared(c_policy: Policy, torch_policy: Policy, max_delta: dict) -> Policy:

@@ -155,7 +155,6 @@ def train(args: TrainArgs, command: str) -> Path:
     encoder = load_encoder(args.encoder, args.pooling)
     demos = load_demos(suite, args.episodes, dart_sigma=args.dart, seed=args.data_seed, tasks=tasks,
                        workers=args.workers, progress=args.progress)
-    task_pos = {name: i for i, name in enumerate(tasks)}
     rows_of_task = [np.flatnonzero(demos.task_index == demos.task_names.index(t)) for t in tasks]
     empty = [t for t, rows in zip(tasks, rows_of_task) if len(rows) == 0]
     if empty:

@@ -114,3 +114,12 @@ def test_corrupt_checkpoint_through_the_real_entry_point(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "corrupt" in proc.stderr
+
+
+def test_parallel_evaluation_gives_the_same_numbers(tiny_ckpt, tmp_path):
+    base = ["--checkpoint", str(tiny_ckpt), "--tasks", "reach-v3,drawer-close-v3", "--episodes", "2"]
+    one, two = tmp_path / "one.json", tmp_path / "two.json"
+    assert run(eval_main, [*base, "--json", str(one)]) == 0
+    assert run(eval_main, [*base, "--workers", "2", "--json", str(two)]) == 0
+    a, b = json.loads(one.read_text()), json.loads(two.read_text())
+    assert a["levels"]["L0"]["detail"] == b["levels"]["L0"]["detail"]
