@@ -153,7 +153,9 @@ class _CheetahEnv(_LocomotionEnv):
     ## Observation Space
     Box(-inf, inf, (20,), float64): qpos[1:], qvel, then the torso body position
     (`get_body_com("torso")`, which in gym/Gymnasium is the body frame origin `xpos`, not the
-    inertial centre `xipos`; for this model it equals (rootx, 0, 0.7 + rootz)).
+    inertial centre `xipos`; for this model it equals (rootx, 0, 0.7 + rootz)).  As in Prompt-DT
+    (mujoco-py), `xpos` is read after `mj_step`, so it is computed from the positions one physics
+    substep (0.01 s) before qpos: indices 17-19 lag indices 0-1 by one substep.
 
     | index | meaning                                   | unit    |
     |-------|-------------------------------------------|---------|
@@ -318,7 +320,8 @@ class AntDirEnv(_LocomotionEnv):
 
     ## Rewards
     r = v_xy . (cos theta, sin theta) - 0.5 ||a||^2 - 5e-4 sum(clip(cfrc_ext, -1, 1)^2) + 1, with
-    v_xy = (torso_xy_after - torso_xy_before) / dt (dt = 0.05 s); the survive bonus 1 is paid on
+    v_xy = (qpos_xy_after - qpos_xy_before) / dt (dt = 0.05 s; Prompt-DT differences the torso
+    `xpos`, the same point one substep earlier, a negligible shift); the survive bonus 1 is paid on
     every step, the terminal one included (as in Prompt-DT).  info: reward_forward, reward_ctrl,
     reward_contact, reward_survive, x_velocity, y_velocity, x_position, y_position, z,
     direction_deg.
