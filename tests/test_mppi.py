@@ -1,0 +1,105 @@
+"""MPPI expert: noise statistics, planning shaping, episode bookkeeping, and a short tracking run."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tenet.errors import TenetError
+from tenet.experts.mppi import MPPIConfig, MPPIExpert
+from tenet.suites import get_suite
+
+SMALL = dict(samples=32, horizon=15, iterations=1)  # ~1 CPU-s for 40 cheetah steps
+
+
+def _run(target: float, steps: int = 40, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    env = get_suite("cheetah-vel").make_goal_env(target, "train", seed)
+    expert = MPPIExpert.for_suite("cheetah-vel", seed=seed, **SMALL)
+    obs, _ = env.reset()
+    vel, acts = [], []
+    for _ in range(steps):
+        a = expert.act(obs, env)
+        acts.append(a)
+        obs, _, _, _, info = env.step(a)
+        vel.append(info["x_velocity"])
+    return np.array(vel), np.array(acts)
+
+
+@pytest.mark.parametrize("target", [0.3, 1.0])
+def test_short_mppi_run_tracks_the_target(target):
+    # From rest the cheetah reaches its gait within ~20 steps (1 s).  Measured with these small
+    # settings at 1.0 m/s: mean over the last 15 of 40 steps 0.82-0.90 (seeds 0-2); the gait makes
+    # the per-step velocity oscillate by ~0.15 m/s.  A 0.35 m/s band passes those and fails a
+    # planner that ignores the target (0.3 vs 1.0 are 0.7 apart) or does not move.
+    vel, acts = _run(target)
+    assert acts.shape == (40, 6) and np.all(np.abs(acts) <= 1.0)
+    assert abs(vel[-15:].mean() - target) < 0.35, vel[-15:].mean()
+
+
+def test_noise_is_ar1_with_the_configured_std():
+    ex = MPPIExpert(MPPIConfig(samples=4000, horizon=12, sigma=0.3, rho=0.6, seed=1))
+    eps = ex.noise(3)  # (N, H, nu)
+    assert eps.shape == (4000, 12, 3)
+    assert eps.std() == pytest.approx(0.3, rel=0.03)  # stationary: every step has std sigma
+    assert eps[:, -1].std() == pytest.approx(0.3, rel=0.05)
+    lag1 = np.corrcoef(eps[:, 5, 0], eps[:, 6, 0])[0, 1]
+    lag3 = np.corrcoef(eps[:, 5, 0], eps[:, 8, 0])[0, 1]
+    assert lag1 == pytest.approx(0.6, abs=0.05) and lag3 == pytest.approx(0.6**3, abs=0.05)
+
+
+def test_planning_penalises_a_flipped_cheetah():
+    env = get_suite("cheetah-dir").make_env("dir+1", "train", 0)
+    env.reset()
+    ex = MPPIExpert.for_suite("cheetah-dir")
+    raw = env.unwrapped
+    q0 = raw.data.qpos.copy()
+    steps = np.arange(1, 6)[:, None] * 0.05 * 2.0  # 2 m/s forward for 5 steps
+    upright = np.tile(q0, (5, 1))
+    upright[:, 0] += steps[:, 0]
+    flipped = upright.copy()
+    flipped[:, 2] = 2.5  # pitch 2.5 rad: on its back
+    actions = np.zeros((2, 5, 6))
+    ret = ex.score(raw, q0, np.stack([upright, flipped]), actions)
+    assert ret[0] == pytest.approx(5 * 2.0)  # d * v summed, no control cost
+    assert ret[1] == pytest.approx(ret[0] - 5 * 2.0 * (2.5 - 1.0))
+
+
+def test_planning_counts_every_step_after_an_ant_fall():
+    env = get_suite("ant-dir").make_env("dir-000.0deg", "train", 0)
+    env.reset()
+    ex = MPPIExpert.for_suite("ant-dir")
+    raw = env.unwrapped
+    q0 = raw.data.qpos.copy()
+    q = np.tile(q0, (1, 4, 1))  # standing still: reward 1 (survive) per step
+    q[0, 1, 2] = 0.1  # falls at step 1, "recovers" at step 2: still counted as fallen
+    ret = ex.score(raw, q0, q, np.zeros((1, 4, 8)))
+    assert ret[0] == pytest.approx(1.0 - 3 * 5.0)
+
+
+def test_plan_resets_at_a_new_episode_and_runs_are_deterministic():
+    _, a1 = _run(1.0, steps=3, seed=4)
+    _, a2 = _run(1.0, steps=3, seed=4)
+    np.testing.assert_array_equal(a1, a2)
+    env = get_suite("cheetah-vel").make_env("vel-1.2", "train", 0)
+    ex = MPPIExpert.for_suite("cheetah-vel", **SMALL)
+    obs, _ = env.reset()
+    for _ in range(3):
+        obs, *_ = env.step(ex.act(obs, env))
+    assert np.abs(ex.plan).sum() > 0
+    obs, _ = env.reset()
+    ex._bind(env.unwrapped)  # what act() does first
+    assert np.abs(ex.plan).sum() == 0
+
+
+def test_bad_settings_are_one_line_errors():
+    with pytest.raises(TenetError, match="no MPPI settings"):
+        MPPIExpert.for_suite("mt10")
+    with pytest.raises(TenetError, match="rho"):
+        MPPIExpert(MPPIConfig(rho=1.0))
+    with pytest.raises(TenetError, match="samples"):
+        MPPIExpert(MPPIConfig(samples=1))
+
+
+def test_suite_expert_is_mppi_with_suite_settings():
+    assert isinstance(get_suite("ant-dir").expert("dir-043.2deg"), MPPIExpert)
+    assert get_suite("cheetah-dir").expert("dir-1").config.samples == 96
