@@ -34,7 +34,6 @@ class BertEncoder:
     """Tokenise and run a BERT encoder; returns last hidden states and the attention mask."""
 
     def __init__(self, model_dir: Path):
-        from safetensors.torch import load_file
         from tokenizers import Tokenizer
 
         cfg = json.loads((model_dir / "config.json").read_text())
@@ -51,9 +50,19 @@ class BertEncoder:
         self.tokenizer = Tokenizer.from_file(str(model_dir / "tokenizer.json"))
         self.tokenizer.no_truncation()
         self.tokenizer.no_padding()
-        w = load_file(str(model_dir / "model.safetensors"))
-        prefix = "bert." if any(k.startswith("bert.") for k in w) else ""
-        self.w = {k[len(prefix) :]: v.float() for k, v in w.items() if k.startswith(prefix)}
+        self._weights_path = model_dir / "model.safetensors"
+        self._w: dict[str, Tensor] | None = None
+
+    @property
+    def w(self) -> dict[str, Tensor]:
+        """Weights, read on first use: an export whose embedding is cached never loads them."""
+        if self._w is None:
+            from safetensors.torch import load_file
+
+            raw = load_file(str(self._weights_path))
+            prefix = "bert." if any(k.startswith("bert.") for k in raw) else ""
+            self._w = {k[len(prefix) :]: v.float() for k, v in raw.items() if k.startswith(prefix)}
+        return self._w
 
     def count_tokens(self, text: str) -> int:
         return len(self.tokenizer.encode(text).ids)
