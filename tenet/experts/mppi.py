@@ -18,7 +18,14 @@ is a sampling planner that uses the env's own MuJoCo model.  Each control step:
 
 The plan is reset whenever the env's MuJoCo time goes back to 0 (a new episode) or the env object
 changes, so one expert serves consecutive episodes.  Settings per suite are DESIGN.md §4's measured
-ones; cost and tracking measured here are in `tenet/suites/locomotion.py`'s report and the tests.
+ones.  The cost is all in `rollout` (N x H x frame_skip x iterations physics steps per control step).
+
+Measured here (Dec 2026, one core, while a training job loaded both cores; DESIGN.md §4's
+unloaded figures are about half):
+    Cheetah-Vel 1.0 m/s, defaults (N=64, H=20, 2 it.), 200 steps: 28 CPU-s; return -37.7 / -39.6
+        (seeds 0 / 1); mean velocity over the last 100 steps 0.93, over the last 20 0.87-0.89 m/s.
+    Ant-Dir 43.2 deg, defaults (N=32, H=12, 2 it.), 200 steps: 52 CPU-s; return 901, no fall.
+    Tests' setting (N=32, H=15, 1 it.), 40 cheetah steps: ~1.1 CPU-s.
 """
 
 from __future__ import annotations
