@@ -46,6 +46,24 @@ import numpy as np
 from tenet.errors import TenetError
 from tenet.suites.base import Suite, load_descriptions
 
+OBS_TABLE = {
+    "0:3": "end-effector (hand) xyz, metres",
+    "3": "gripper opening, 0 closed .. 1 open",
+    "4:7": "object 1 position xyz",
+    "7:11": "object 1 quaternion (x, y, z, w)",
+    "11:14": "object 2 position xyz (zeros if the task has one object)",
+    "14:18": "object 2 quaternion (x, y, z, w)",
+    "18:36": "entries 0:18 of the previous step",
+    "36:39": "goal position xyz (MT10/MT50; zeros in ML1, where the sentence carries it)",
+}
+"""Observation index -> meaning, for the generated header's manual (same as the docstring)."""
+
+ACT_TABLE = {
+    "0:3": "hand displacement xyz (1 cm per unit)",
+    "3": "gripper effort (+1 closes)",
+}
+"""Action index -> meaning."""
+
 TRAIN_SEED = 0
 TEST_SEED = 1
 N_VARIATIONS = 50  # Meta-World's _N_GOALS
