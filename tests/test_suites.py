@@ -27,10 +27,13 @@ def _have(filename: str) -> bool:
 
 
 def test_every_suite_builds_with_the_contract_shape():
+    shapes = {"mt10": (39, 4, 500), "mt50": (39, 4, 500), "ml1-pick-place": (39, 4, 500),
+              "cheetah-vel": (20, 6, 200), "cheetah-dir": (20, 6, 200), "ant-dir": (27, 8, 200)}
+    assert set(SUITE_NAMES) == set(shapes)
     for name in SUITE_NAMES:
         s = get_suite(name)
         assert s.name == name
-        assert (s.obs_dim, s.act_dim, s.max_steps) == (39, 4, 500)
+        assert (s.obs_dim, s.act_dim, s.max_steps) == shapes[name]
         assert len(set(s.task_names)) == len(s.task_names) > 0
         assert set(s.train_tasks) | set(s.test_tasks) <= set(s.task_names)
     assert len(get_suite("mt10").task_names) == 10
