@@ -29,6 +29,8 @@ from tenet.errors import TenetError
 HOST_FLAGS = ("-std=c99", "-O3", "-march=native", "-ffp-contract=off", "-fno-fast-math")
 WARN_FLAGS = ("-Wall", "-Wextra", "-Wpedantic", "-Werror")
 _ACT_RE = re.compile(r"^static inline void ([A-Za-z][A-Za-z0-9_]*)_act\(const float \*obs, float \*act\)", re.M)
+_ACT_TASK_RE = re.compile(
+    r"^static inline void ([A-Za-z][A-Za-z0-9_]*)_act_task\(size_t task, const float \*obs, float \*act\)", re.M)
 
 _CDEF = """
 void tenet_harness_act(const float *obs, float *act);
@@ -36,6 +38,8 @@ void tenet_harness_act_batch(const float *obs, float *act, size_t n);
 int tenet_harness_obs_dim(void);
 int tenet_harness_act_dim(void);
 long tenet_harness_param_count(void);
+void tenet_harness_act_task(size_t task, const float *obs, float *act);
+int tenet_harness_task_count(void);
 """
 
 
@@ -51,21 +55,35 @@ def harness_dir() -> Path:
     return Path(str(resources.files("tenet.codegen.runtime_c") / "harness"))
 
 
+def header_kind(header_text: str) -> tuple[str, bool]:
+    """(the --name a header was generated with, whether it is a policy bank), from its public function."""
+    match = _ACT_RE.search(header_text)
+    if match is not None:
+        return match.group(1), False
+    match = _ACT_TASK_RE.search(header_text)
+    if match is not None:
+        return match.group(1), True
+    raise TenetError("not a tenet-export header (no `static inline void <name>_act(...)` found)")
+
+
 def header_prefix(header_text: str) -> str:
     """The --name a header was generated with, read from its one public function."""
-    match = _ACT_RE.search(header_text)
-    if match is None:
-        raise TenetError("not a tenet-export header (no `static inline void <name>_act(...)` found)")
-    return match.group(1)
+    return header_kind(header_text)[0]
 
 
-def harness_config(header: Path, prefix: str) -> str:
-    """tenet_harness_config.h: binds a header's public names to the harness' fixed names."""
+def harness_config(header: Path, prefix: str, bank: bool = False) -> str:
+    """tenet_harness_config.h: binds a header's public names to the harness' fixed names
+    (a bank's task 0 stands for the plain `act`)."""
     up = prefix.upper()
+    act = f"#define TENET_HARNESS_ACT {prefix}_act\n"
+    if bank:
+        act = (f"#define TENET_HARNESS_ACT(obs, act) {prefix}_act_task(0, (obs), (act))\n"
+               f"#define TENET_HARNESS_ACT_TASK {prefix}_act_task\n"
+               f"#define TENET_HARNESS_TASK_COUNT {up}_TASK_COUNT\n")
     return (
         f'#include "{header.resolve()}"\n'
-        f"#define TENET_HARNESS_ACT {prefix}_act\n"
-        f"#define TENET_HARNESS_OBS_DIM {up}_OBS_DIM\n"
+        + act
+        + f"#define TENET_HARNESS_OBS_DIM {up}_OBS_DIM\n"
         f"#define TENET_HARNESS_ACT_DIM {up}_ACT_DIM\n"
         f"#define TENET_HARNESS_PARAM_COUNT {up}_PARAM_COUNT\n"
     )
@@ -84,7 +102,7 @@ def build(header: str | Path, kind: str = "shlib", flags: tuple[str, ...] = HOST
     (kind="bench"); cached by content hash, built in a temp dir and renamed (safe in parallel)."""
     header = Path(header)
     text = header.read_text(encoding="utf-8")
-    prefix = header_prefix(text)
+    prefix, bank = header_kind(text)
     source = harness_dir() / {"shlib": "policy_shlib.c", "bench": "policy_bench.c"}[kind]
     cc = compiler()
     key = hashlib.sha256()
@@ -97,7 +115,7 @@ def build(header: str | Path, kind: str = "shlib", flags: tuple[str, ...] = HOST
     with tempfile.TemporaryDirectory(dir=_cache_root()) as tmp:
         tmpdir = Path(tmp)
         (tmpdir / "policy.h").write_text(text, encoding="utf-8")
-        (tmpdir / "tenet_harness_config.h").write_text(harness_config(tmpdir / "policy.h", prefix))
+        (tmpdir / "tenet_harness_config.h").write_text(harness_config(tmpdir / "policy.h", prefix, bank))
         target = tmpdir / out.name
         cmd = [cc, *flags, *WARN_FLAGS, f"-I{tmpdir}", f"-I{harness_dir()}", str(source), "-o", str(target)]
         if kind == "shlib":
@@ -129,6 +147,7 @@ class CPolicy:
         self.obs_dim = int(self._lib.tenet_harness_obs_dim())
         self.act_dim = int(self._lib.tenet_harness_act_dim())
         self.param_count = int(self._lib.tenet_harness_param_count())
+        self.task_count = int(self._lib.tenet_harness_task_count())
         self._obs = np.zeros(self.obs_dim, dtype=np.float32)
         self._act = np.zeros(self.act_dim, dtype=np.float32)
         # pointers cast once; each call only copies the observation in
@@ -142,6 +161,15 @@ class CPolicy:
             raise TenetError(f"observation must have shape ({self.obs_dim},), got {obs.shape}")
         np.copyto(self._obs, obs, casting="unsafe")
         self._fn(self._obs_ptr, self._act_ptr)
+        return self._act.copy()
+
+    def act_task(self, task: int, obs: np.ndarray) -> np.ndarray:
+        """A bank's policy number `task` (a plain header is a bank of one); out of range -> zeros."""
+        obs = np.asarray(obs)
+        if obs.shape != (self.obs_dim,):
+            raise TenetError(f"observation must have shape ({self.obs_dim},), got {obs.shape}")
+        np.copyto(self._obs, obs, casting="unsafe")
+        self._lib.tenet_harness_act_task(int(task), self._obs_ptr, self._act_ptr)
         return self._act.copy()
 
     def call_prepared(self) -> None:
@@ -174,11 +202,14 @@ def load_header(header: str | Path) -> CPolicy:
     return CPolicy(build(header, "shlib"))
 
 
-def compile_policy(policy, name: str = "tenet_policy", workdir: str | Path | None = None) -> CPolicy:
-    """A ConcretePolicy -> its header (in `workdir` or a temp dir) -> a loaded CPolicy."""
+def compile_policy(policy, name: str = "tenet_policy", workdir: str | Path | None = None,
+                   precision: str = "f32", calibration: np.ndarray | None = None) -> CPolicy:
+    """A ConcretePolicy (or quantize.QuantizedPolicy) -> its header (in `workdir` or a temp dir)
+    -> a loaded CPolicy. int8: `calibration` as in emit_c.render_header."""
     from tenet.codegen.emit_c import render_header
 
-    text = render_header(policy, name=name, filename=f"{name}.h", command="(in-process, tenet.codegen.cpolicy)")
+    text = render_header(policy, name=name, filename=f"{name}.h", command="(in-process, tenet.codegen.cpolicy)",
+                         precision=precision, calibration=calibration)
     if workdir is not None:
         path = Path(workdir) / f"{name}.h"
         path.write_text(text, encoding="utf-8")
@@ -189,18 +220,31 @@ def compile_policy(policy, name: str = "tenet_policy", workdir: str | Path | Non
         return load_header(path)  # the library is cached elsewhere; the header may go
 
 
-def make_c_policy(ckpt, embedding: np.ndarray, sentence: str = "(embedding)") -> Callable[[np.ndarray], np.ndarray]:
+def make_c_policy(ckpt, embedding: np.ndarray, sentence: str = "(embedding)", precision: str = "f32",
+                  calibration: np.ndarray | None = None) -> Callable[[np.ndarray], np.ndarray]:
     """For `tenet-eval --backend c`: checkpoint + one sentence embedding (d,) -> C policy callable.
 
     The callable maps a raw observation (obs_dim,) to a float32 action (act_dim,). Its attribute
-    `.torch_policy` is the matching tenet.policy.TorchPolicy and `.reference` the float64 numpy
-    reference (obs -> act), for per-step comparison.
+    `.torch_policy` is the matching (float) tenet.policy.TorchPolicy and `.reference` the
+    reference of the compiled arithmetic (obs -> act): the float64 numpy reference for f32, the
+    bit-exact int8 numpy reference (quantize.QuantizedPolicy) for int8, whose `.quantized` it also
+    is. int8 calibrates on the instructed task's expert states unless `calibration` is given.
     """
     from tenet.codegen.instantiate import instantiate
 
     policy = instantiate(ckpt, sentence, embedding=np.asarray(embedding, dtype=np.float32))
-    cpol = compile_policy(policy)
+    if precision == "int8":
+        from tenet.codegen.quantize import quantize_policy
+
+        q = quantize_policy(policy, calibration)
+        cpol = compile_policy(q, precision="int8")
+        cpol.quantized = q  # type: ignore[attr-defined]
+        cpol.reference = q.act  # type: ignore[attr-defined]
+    elif precision == "f32":
+        cpol = compile_policy(policy)
+        cpol.reference = policy.reference_act  # type: ignore[attr-defined]
+    else:
+        raise TenetError(f"unknown precision {precision!r} (choose f32 or int8)")
     cpol.concrete = policy  # type: ignore[attr-defined]
     cpol.torch_policy = policy.torch_policy()  # type: ignore[attr-defined]
-    cpol.reference = policy.reference_act  # type: ignore[attr-defined]
     return cpol

@@ -247,11 +247,104 @@ def weight_bytes(policy, precision: str = "f32") -> int:
 
 
 def render_header(policy, *, name: str = DEFAULT_NAME, filename: str = "policy.h", command: str = "",
-                  precision: str = "f32") -> str:
-    """The header text for one concrete policy; deterministic for equal inputs."""
+                  precision: str = "f32", calibration: np.ndarray | None = None) -> str:
+    """The header text for one concrete policy; deterministic for equal inputs.
+
+    int8 only: `calibration` (n, obs_dim) observations for the activation scales; None takes the
+    instructed task's expert states (quantize.calibration_observations). `policy` may also be a
+    ready quantize.QuantizedPolicy."""
     check_name(name)
     if precision not in _EMITTERS:
         raise TenetError(f"unknown precision {precision!r} (choose from {', '.join(PRECISIONS)})")
-    ctx = common_context(policy, name=name, filename=filename, command=command, precision=precision)
+    base = getattr(policy, "policy", policy)  # a QuantizedPolicy carries its ConcretePolicy
+    ctx = common_context(base, name=name, filename=filename, command=command, precision=precision)
+    if precision == "int8":
+        ctx["calibration"] = calibration
     ctx = _EMITTERS[precision](policy, ctx)
     return _template(ctx["template_name"]).render(**ctx)
+
+
+def c_string(text: str) -> str:
+    """A C string literal for arbitrary text: printable ASCII as is, everything else (and `?`,
+    against trigraphs) as escapes; UTF-8 bytes become 3-digit octal escapes."""
+    out = []
+    for byte in text.encode("utf-8"):
+        ch = chr(byte)
+        if ch in "\\\"?":
+            out.append("\\" + ch)
+        elif 0x20 <= byte < 0x7F:
+            out.append(ch)
+        else:
+            out.append(f"\\{byte:03o}")
+    return '"' + "".join(out) + '"'
+
+
+def check_bank(policies: list) -> None:
+    """A bank needs sentences that are all different and policies of one architecture."""
+    if not policies:
+        raise TenetError("a policy bank needs at least one sentence")
+    seen: dict[str, int] = {}
+    for k, p in enumerate(policies):
+        base = getattr(p, "policy", p)
+        if base.sentence in seen:
+            raise TenetError(f"duplicate sentence in the bank: \"{base.sentence}\" (tasks {seen[base.sentence]} and {k})")
+        seen[base.sentence] = k
+    first = getattr(policies[0], "policy", policies[0])
+    for p in policies[1:]:
+        base = getattr(p, "policy", p)
+        if base.spec != first.spec or base.checkpoint_sha256 != first.checkpoint_sha256:
+            raise TenetError("every policy of a bank must come from the same checkpoint")
+
+
+def render_bank(policies: list, *, name: str = DEFAULT_NAME, filename: str = "bank.h", command: str = "",
+                precision: str = "f32", calibrations: list | None = None) -> str:
+    """One header for several sentences: one shared kernel, one weight set per sentence,
+    `<name>_act_task(task, obs, act)`, `<NAME>_TASK_COUNT` and `<name>_task_sentences[]`."""
+    check_name(name)
+    if precision not in _EMITTERS:
+        raise TenetError(f"unknown precision {precision!r} (choose from {', '.join(PRECISIONS)})")
+    check_bank(policies)
+    bases = [getattr(p, "policy", p) for p in policies]
+    ctx = common_context(bases[0], name=name, filename=filename, command=command, precision=precision)
+    ctx["bank"] = True
+    ctx["sentences_c"] = [c_string(b.sentence) for b in bases]
+    if precision == "int8":
+        from tenet.codegen import quantize
+
+        cals = calibrations if calibrations is not None else [None] * len(policies)
+        if len(cals) != len(policies):
+            raise TenetError("one calibration set per bank sentence is needed")
+        qs = [p if isinstance(p, quantize.QuantizedPolicy) else quantize.quantize_policy(p, c)
+              for p, c in zip(policies, cals)]
+        ctx = quantize.int8_context(qs, ctx)
+    else:
+        ctx = _bank_context_f32(bases, ctx)
+    return _template(ctx["template_name"]).render(**ctx)
+
+
+def _bank_context_f32(policies: list, ctx: dict) -> dict:
+    """Float32 bank: the single-policy layout, once per sentence."""
+    ctx = _context_f32(policies[0], ctx)
+    tasks = []
+    for k, p in enumerate(policies):
+        layers = []
+        for w, b in p.layers:
+            w_in_major = np.ascontiguousarray(np.asarray(w, dtype=np.float32).T)  # (in, out)
+            layers.append({"weights": c_array(w_in_major, row=w_in_major.shape[1], row_label="in"),
+                           "bias": c_array(b)})
+        tasks.append({
+            "index": k,
+            "flayers": layers,
+            "sentence_comment": comment_text(f'"{p.sentence}"'),
+            "nearest_task": comment_text(p.nearest.task),
+            "nearest_text_comment": comment_text(f'"{p.nearest.text}"'),
+            "similarity": f"{p.nearest.cosine:.3f}",
+        })
+    weight_bytes = 4 * policies[0].param_count * len(policies)
+    ctx.update(template_name="policy_bank_f32.h.j2", tasks=tasks, weight_bytes=weight_bytes,
+               const_bytes=weight_bytes + ctx["normaliser_bytes"])
+    return ctx
+
+
+def bank_weight_bytes(policies: list, precision: str = "f32") -> int:
+    return sum(weight_bytes(getattr(p, "policy", p), precision) for p in policies)

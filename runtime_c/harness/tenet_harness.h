@@ -7,6 +7,8 @@
  *     #define TENET_HARNESS_OBS_DIM    <NAME>_OBS_DIM
  *     #define TENET_HARNESS_ACT_DIM    <NAME>_ACT_DIM
  *     #define TENET_HARNESS_PARAM_COUNT <NAME>_PARAM_COUNT
+ * and, for a policy bank, TENET_HARNESS_ACT_TASK <name>_act_task and TENET_HARNESS_TASK_COUNT
+ * <NAME>_TASK_COUNT (TENET_HARNESS_ACT then runs task 0).
  */
 #ifndef TENET_HARNESS_H
 #define TENET_HARNESS_H

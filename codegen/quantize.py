@@ -1,0 +1,406 @@
+"""int8 post-training quantisation of one concrete policy, and its bit-exact numpy reference.
+
+The arithmetic is the one of runtime_c/tenet_s8.h (read its top comment: it is the manual);
+`QuantizedPolicy.forward` below does the very same integer and float32 operations in numpy, so the
+C header and this module agree bit for bit (tests/test_int8.py checks it through cffi).
+
+Scheme (TFLM/CMSIS-NN symmetric int8, every zero point 0):
+  * weights: per output channel, scale s_w[o] = max|W[o, :]| / 127, q = clip(rint(W / s_w), ±127);
+    rows zero-padded to a multiple of 4 inputs (the SMLAD loop reads four weights per word);
+  * activations: per tensor. The input scale s_x = max|normalised calibration obs| / 127, the
+    normaliser folded into one float32 multiplier per input, mul = 1 / (std * s_x); hidden scales
+    s_h = max(ReLU output over the calibration states) / 127, values in [0, 127];
+  * biases: int32 at scale s_x * s_w[o], clipped so that |acc| < 2^31 for EVERY input (the int32
+    accumulator can never overflow, whatever the order of the sum);
+  * requantisation, the one rounding rule (round half up, a single 64-bit product and shift):
+        y = acc <= 0 ? 0 : min(127, (acc * mult + 2^(shift-1)) >> shift)
+    with mult in [2^30, 2^31) (smaller only for multipliers below 2^-32) and shift in [1, 62],
+    mult * 2^-shift the real multiplier s_x * s_w[o] / s_y rounded to 31 significant bits;
+  * input: t = (v - mean) * mul in float32 (v = obs, or mean if obs is not finite), clamped to
+    [-127, 127], rounded half away from zero by truncation plus an exact remainder test;
+  * output: act = clip(float32(acc) * float32(s_x * s_w[o]), -1, 1).
+
+Calibration: states of the instructed task, i.e. the task of the sentence's nearest training
+description, taken from the local expert dataset `tenet.data.load_demos(suite, 4 episodes, tasks=
+[task], seed 0)` (deterministic by seed; collected and cached on first use, a few seconds).
+A caller may pass its own observations instead (`calibration=`), e.g. for a checkpoint whose
+suite has no expert.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from tenet.errors import TenetError
+
+CALIBRATION_EPISODES = 4  # expert episodes of the instructed task (reach-v3: ~170 states)
+CALIBRATION_SEED = 0
+ROW_ALIGN = 4  # weight rows padded to a multiple of 4 inputs (one 32-bit word per SMLAD pair)
+QMAX = 127
+INT32_MAX = 2**31 - 1
+ROUNDING_RULE = ("requantise: y = acc <= 0 ? 0 : min(127, (acc * mult + 2^(shift-1)) >> shift), "
+                 "64-bit, round half up; input: round half away from zero")
+
+
+def padded(n: int) -> int:
+    return (n + ROW_ALIGN - 1) // ROW_ALIGN * ROW_ALIGN
+
+
+@dataclass(frozen=True)
+class QuantLayer:
+    """One dense layer in int8: weights (out, row) zero-padded, int32 bias, and either the
+    requantisation constants (hidden, ReLU) or the float32 dequantisation scales (output)."""
+
+    w: np.ndarray  # (out, row) int8
+    b: np.ndarray  # (out,) int32
+    n_in: int
+    in_scale: float  # scale of this layer's int8 input
+    w_scale: np.ndarray  # (out,) float64
+    mult: np.ndarray | None = None  # (out,) int32, hidden layers
+    shift: np.ndarray | None = None  # (out,) uint8, hidden layers
+    out_scale: float | None = None  # scale of the int8 output, hidden layers
+    deq: np.ndarray | None = None  # (out,) float32, output layer: act = acc * deq
+    bias_clipped: int = 0  # channels whose bias had to be clipped to keep |acc| < 2^31
+
+    @property
+    def n_out(self) -> int:
+        return int(self.w.shape[0])
+
+    @property
+    def row(self) -> int:
+        return int(self.w.shape[1])
+
+    @property
+    def relu(self) -> bool:
+        return self.mult is not None
+
+
+@dataclass(frozen=True)
+class QuantizedPolicy:
+    """The int8 policy: input quantiser, integer layers, output dequantiser, and where the
+    activation scales came from."""
+
+    policy: object  # tenet.codegen.instantiate.ConcretePolicy
+    in_mean: np.ndarray  # (obs_dim,) float32
+    in_mul: np.ndarray  # (obs_dim,) float32
+    layers: list[QuantLayer]
+    calibration: str  # one line: what the scales were calibrated on
+    n_calibration: int
+    extras: dict = field(default_factory=dict)
+
+    @property
+    def in_scale(self) -> float:
+        return self.layers[0].in_scale
+
+    def quantize_input(self, obs: np.ndarray) -> np.ndarray:
+        """(n, obs_dim) raw observations -> (n, row0) int32 in [-127, 127], padding 0 (tenet_quantize_input_s8)."""
+        obs = np.asarray(obs, dtype=np.float32)
+        obs = obs.reshape(-1, self.in_mean.shape[0])
+        v = np.where(np.isfinite(obs), obs, self.in_mean).astype(np.float32)
+        with np.errstate(over="ignore", invalid="ignore"):
+            t = (v - self.in_mean).astype(np.float32)  # float32 subtract, may overflow to +-Inf
+            t = (t * self.in_mul).astype(np.float32)  # float32 multiply
+        t = np.minimum(np.maximum(t, np.float32(-QMAX)), np.float32(QMAX)).astype(np.float32)
+        r = np.trunc(t).astype(np.int32)
+        f = (t - r.astype(np.float32)).astype(np.float32)  # exact: |t| < 128
+        r = r + (f >= np.float32(0.5)).astype(np.int32) - (f <= np.float32(-0.5)).astype(np.int32)
+        x = np.zeros((obs.shape[0], self.layers[0].row), dtype=np.int32)
+        x[:, : obs.shape[1]] = r
+        return x
+
+    def forward(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        """Every intermediate of the C kernel: x, h0, h1, ... (int32 values of the int8 tensors),
+        acc (int32 of the output layer) and act (float32), for (n, obs_dim) observations."""
+        out: dict[str, np.ndarray] = {}
+        h = self.quantize_input(obs)
+        out["x"] = h
+        for k, layer in enumerate(self.layers):
+            acc = h.astype(np.int64) @ layer.w.astype(np.int64).T + layer.b.astype(np.int64)
+            if np.abs(acc).max(initial=0) > INT32_MAX:  # impossible by construction; say so if it is not
+                raise AssertionError("int32 accumulator overflow in the int8 reference")
+            if layer.relu:
+                mult = layer.mult.astype(np.int64)
+                shift = layer.shift.astype(np.int64)
+                half = np.left_shift(np.int64(1), shift - 1)
+                pos = np.maximum(acc, 0)  # acc <= 0 gives 0 below anyway; keeps the product >= 0
+                y = np.right_shift(pos * mult + half, shift)
+                y = np.where(acc > 0, np.minimum(y, QMAX), 0)
+                nxt = np.zeros((h.shape[0], padded(layer.n_out)), dtype=np.int32)
+                nxt[:, : layer.n_out] = y
+                h = nxt
+                out[f"h{k}"] = y.astype(np.int32)
+            else:
+                out["acc"] = acc.astype(np.int32)
+                v = (acc.astype(np.int32).astype(np.float32) * layer.deq).astype(np.float32)
+                out["act"] = np.minimum(np.maximum(v, np.float32(-1.0)), np.float32(1.0)).astype(np.float32)
+        return out
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Bit-exact twin of the header's <name>_act: (obs_dim,) -> (act_dim,), (n, obs_dim) -> (n, act_dim)."""
+        obs = np.asarray(obs)
+        a = self.forward(obs)["act"]
+        return a[0] if obs.ndim == 1 else a
+
+    __call__ = act
+
+    @property
+    def weight_bytes(self) -> int:
+        return _weight_bytes_of([(l.n_out, l.row, l.relu) for l in self.layers], self.in_mean.shape[0])
+
+
+def _weight_bytes_of(shapes: list[tuple[int, int, bool]], obs_dim: int) -> int:
+    """int8 weights + int32 biases + requantisation constants (int32 mult, uint8 shift per hidden
+    channel; float32 output scales; float32 input multipliers)."""
+    total = 4 * obs_dim  # input multipliers (the normaliser's mean is counted with it elsewhere)
+    for n_out, row, relu in shapes:
+        total += n_out * row + 4 * n_out
+        total += 5 * n_out if relu else 4 * n_out
+    return total
+
+
+def weight_bytes(policy) -> int:
+    """Bytes of int8 weights, biases and requantisation constants a header stores (no calibration needed)."""
+    spec = policy.spec
+    sizes = [spec.obs_dim, *spec.hidden, spec.act_dim]
+    shapes = [(sizes[k + 1], padded(sizes[k]), k + 1 < len(sizes) - 1) for k in range(len(sizes) - 1)]
+    return _weight_bytes_of(shapes, spec.obs_dim)
+
+
+# ------------------------------------------------------------------------------------------------
+# Calibration data
+
+
+@lru_cache(maxsize=16)
+def _expert_states(suite_name: str, task: str, episodes: int, seed: int) -> tuple[np.ndarray, str]:
+    from tenet.data import dataset_id, load_demos
+    from tenet.suites import get_suite
+
+    suite = get_suite(suite_name)
+    demos = load_demos(suite, episodes_per_task=episodes, tasks=[task], seed=seed, progress=False)
+    obs = np.asarray(demos.obs, dtype=np.float32)
+    if obs.shape[0] == 0:
+        raise TenetError(f"calibration data cannot be obtained: no successful expert episode of {task}")
+    did = dataset_id(suite, episodes, 0.0, seed, [task])
+    return obs, f"{obs.shape[0]} states of {episodes} expert episodes of {task} ({did}, seed {seed})"
+
+
+def calibration_observations(policy, episodes: int = CALIBRATION_EPISODES,
+                             seed: int = CALIBRATION_SEED) -> tuple[np.ndarray, str]:
+    """States of the instructed task (nearest training task) from the local expert dataset, and a
+    one-line description. TenetError "calibration data cannot be obtained: ..." if impossible."""
+    task = policy.nearest.task
+    try:
+        from tenet.suites import get_suite
+
+        suite = get_suite(policy.suite)
+    except TenetError as exc:
+        raise TenetError(f"calibration data cannot be obtained: {exc}") from None
+    if task not in suite.task_names:
+        raise TenetError(
+            f"calibration data cannot be obtained: the nearest training task '{task}' is not a task of "
+            f"suite {policy.suite} (pass calibration observations instead)"
+        )
+    try:
+        return _expert_states(policy.suite, task, int(episodes), int(seed))
+    except TenetError as exc:
+        msg = str(exc)
+        if not msg.startswith("calibration data cannot be obtained"):
+            msg = f"calibration data cannot be obtained: {msg}"
+        raise TenetError(msg) from None
+    except Exception as exc:  # simulator or dataset failure: one line for the user
+        raise TenetError(f"calibration data cannot be obtained: {type(exc).__name__}: {exc}") from None
+
+
+# ------------------------------------------------------------------------------------------------
+# Quantisation
+
+
+def multiplier_shift(m: float) -> tuple[int, int]:
+    """Real m > 0 -> (mult, shift) with mult * 2^-shift = m rounded to 31 significant bits,
+    mult in [2^30, 2^31), shift in [1, 62]; tiny m keep shift 62 and a smaller mult."""
+    if not (m > 0 and math.isfinite(m)):
+        raise TenetError(f"cannot requantise: multiplier {m!r} is not a positive finite number")
+    frac, exp = math.frexp(m)  # m = frac * 2^exp, frac in [0.5, 1)
+    mult = int(round(frac * 2**31))
+    shift = 31 - exp
+    if mult == 2**31:
+        mult //= 2
+        shift -= 1
+    if shift > 62:
+        mult = int(round(m * 2.0**62))
+        shift = 62
+    if shift < 1:
+        raise TenetError(f"cannot requantise: multiplier {m:.3g} is too large (activation scales out of range)")
+    return mult, shift
+
+
+def _channel_scales(w: np.ndarray) -> np.ndarray:
+    amax = np.abs(w).max(axis=1)
+    return np.where(amax > 0, amax / QMAX, 1.0)
+
+
+def quantize(policy, calibration: np.ndarray, description: str = "given observations") -> QuantizedPolicy:
+    """Quantise `policy` with activation scales calibrated on `calibration` (n, obs_dim) raw observations."""
+    spec = policy.spec
+    calib = np.asarray(calibration, dtype=np.float32)
+    if calib.ndim != 2 or calib.shape[1] != spec.obs_dim or calib.shape[0] == 0:
+        raise TenetError(f"calibration data cannot be obtained: expected observations of shape (n, {spec.obs_dim}), "
+                         f"got {calib.shape}")
+    mean = np.asarray(policy.obs_mean, dtype=np.float32)
+    std = np.asarray(policy.obs_std, dtype=np.float32)
+    calib = np.where(np.isfinite(calib), calib, mean)
+    h = (calib.astype(np.float64) - mean) / std.astype(np.float64)  # (n, obs_dim) normalised
+    amax = float(np.abs(h).max())
+    s_x = amax / QMAX if amax > 0 else 1.0 / QMAX
+    in_mul = (1.0 / (std.astype(np.float64) * s_x)).astype(np.float32)
+    if not np.all(np.isfinite(in_mul)) or not np.all(in_mul > 0):
+        raise TenetError("cannot quantise the input: the normaliser gives non-finite multipliers")
+
+    layers: list[QuantLayer] = []
+    float_layers = policy.layers
+    for k, (w, b) in enumerate(float_layers):
+        w = np.asarray(w, dtype=np.float64)  # (out, in)
+        b = np.asarray(b, dtype=np.float64)
+        n_out, n_in = w.shape
+        last = k == len(float_layers) - 1
+        s_w = _channel_scales(w)
+        qw = np.clip(np.rint(w / s_w[:, None]), -QMAX, QMAX).astype(np.int8)
+        w_pad = np.zeros((n_out, padded(n_in)), dtype=np.int8)
+        w_pad[:, :n_in] = qw
+        # bias at the accumulator's scale, clipped so that no input can overflow int32
+        bound = INT32_MAX - QMAX * np.abs(qw.astype(np.int64)).sum(axis=1)
+        qb_real = np.rint(b / (s_x * s_w))
+        qb = np.clip(qb_real, -bound, bound).astype(np.int64)
+        clipped = int(np.count_nonzero(qb != qb_real))
+        h = h @ w.T + b  # float calibration forward (float64)
+        if last:
+            deq = (s_x * s_w).astype(np.float32)
+            layers.append(QuantLayer(w=w_pad, b=qb.astype(np.int32), n_in=n_in, in_scale=s_x, w_scale=s_w,
+                                     deq=deq, bias_clipped=clipped))
+        else:
+            h = np.maximum(h, 0.0)
+            hmax = float(h.max())
+            s_y = hmax / QMAX if hmax > 0 else 1.0
+            pairs = [multiplier_shift(s_x * sw / s_y) for sw in s_w]
+            mult = np.array([p[0] for p in pairs], dtype=np.int32)
+            shift = np.array([p[1] for p in pairs], dtype=np.uint8)
+            layers.append(QuantLayer(w=w_pad, b=qb.astype(np.int32), n_in=n_in, in_scale=s_x, w_scale=s_w,
+                                     mult=mult, shift=shift, out_scale=s_y, bias_clipped=clipped))
+            s_x = s_y
+    return QuantizedPolicy(policy=policy, in_mean=mean, in_mul=in_mul, layers=layers,
+                           calibration=description, n_calibration=int(calib.shape[0]))
+
+
+def quantize_policy(policy, calibration: np.ndarray | None = None) -> QuantizedPolicy:
+    """Quantise with the instructed task's expert states, or with the given observations."""
+    if calibration is None:
+        obs, description = calibration_observations(policy)
+    else:
+        obs = np.asarray(calibration, dtype=np.float32)
+        description = f"{obs.shape[0] if obs.ndim == 2 else '?'} caller-supplied observations"
+    return quantize(policy, obs, description)
+
+
+# ------------------------------------------------------------------------------------------------
+# Header context (emit_c's precision table calls these)
+
+INT8_PER_LINE = 16
+
+
+def c_int_array(values: np.ndarray, row: int | None = None, row_label: str = "out", per_line: int = INT8_PER_LINE,
+                suffix: str = "") -> str:
+    """Integer literals, `per_line` per line, with a `/* out o */` mark per row."""
+    flat = np.asarray(values).reshape(-1).astype(np.int64)
+    row = row or len(flat)
+    lines: list[str] = []
+    for start in range(0, len(flat), row):
+        chunk = flat[start : start + row]
+        if row < len(flat):
+            lines.append(f"    /* {row_label} {start // row} */")
+        for k in range(0, len(chunk), per_line):
+            lines.append("    " + ", ".join(_c_int(int(v), suffix) for v in chunk[k : k + per_line]) + ",")
+    lines[-1] = lines[-1].rstrip(",")
+    return "\n".join(lines)
+
+
+def _c_int(v: int, suffix: str) -> str:
+    if v == -(2**31):
+        return "(-2147483647 - 1)"
+    return f"{v}{suffix}"
+
+
+def task_context(q: QuantizedPolicy, index: int) -> dict:
+    """Per-policy (per bank entry) literals and comment lines for policy_int8.h.j2."""
+    from tenet.codegen.emit_c import c_array, comment_text
+
+    layers = []
+    for k, l in enumerate(q.layers):
+        d = {"weights": c_int_array(l.w, row=l.row), "bias": c_int_array(l.b, per_line=8)}
+        if l.relu:
+            d["mult"] = c_int_array(l.mult, per_line=8)
+            d["shift"] = c_int_array(l.shift, per_line=16, suffix="u")
+        else:
+            d["deq"] = c_array(l.deq)
+        layers.append(d)
+    scales = [f"input {q.in_scale:.6g}"] + [f"h{k} {l.out_scale:.6g}" for k, l in enumerate(q.layers) if l.relu]
+    p = q.policy
+    return {
+        "index": index,
+        "in_mul": c_array(q.in_mul),
+        "qlayers": layers,
+        "calibration_comment": comment_text(q.calibration),
+        "scales_comment": comment_text("activation scales: " + ", ".join(scales)),
+        "bias_clipped": sum(l.bias_clipped for l in q.layers),
+        "sentence_comment": comment_text(f'"{p.sentence}"'),
+        "nearest_task": comment_text(p.nearest.task),
+        "nearest_text_comment": comment_text(f'"{p.nearest.text}"'),
+        "similarity": f"{p.nearest.cosine:.3f}",
+    }
+
+
+def header_context(policy, ctx: dict) -> dict:
+    """emit_c's int8 entry: quantise (calibration from ctx["calibration"] or the expert dataset)
+    and add every literal the template needs."""
+    calibration = ctx.pop("calibration", None)
+    q = policy if isinstance(policy, QuantizedPolicy) else quantize_policy(policy, calibration)
+    return int8_context([q], ctx)
+
+
+def int8_context(qs: list[QuantizedPolicy], ctx: dict) -> dict:
+    """Shared part of the single-policy and bank int8 headers."""
+    from tenet.codegen.emit_c import c_array, kernels_for
+
+    first = qs[0]
+    for layer, ql in zip(ctx["layers"], first.layers):
+        layer["row"] = ql.row
+        layer["in_row_pad"] = ql.row - ql.n_in
+    wbytes = sum(q.weight_bytes for q in qs)
+    normaliser_bytes = 4 * first.in_mean.shape[0]
+    max_row = max(l.row for l in first.layers)
+    int8_stack = sum(l.row for l in first.layers)
+    ctx.setdefault("bank", False)
+    ctx.update(
+        pad_needed=any(l["in_row_pad"] for l in ctx["layers"]),
+        template_name="policy_int8.h.j2",
+        kernel_file="tenet_s8.h",
+        kernels=kernels_for("tenet_s8.h", ctx["prefix"]),
+        precision_title="int8",
+        precision_text="int8 weights and activations, int32 accumulation (post-training quantisation)",
+        weight_bytes=wbytes,
+        weight_bytes_one=first.weight_bytes,
+        normaliser_bytes=normaliser_bytes,
+        const_bytes=wbytes + normaliser_bytes,
+        obs_mean=c_array(first.in_mean),
+        tasks=[task_context(q, i) for i, q in enumerate(qs)],
+        scratch_words=max_row // 2,
+        stack_bytes=int8_stack,
+        stack_dsp_bytes=int8_stack + 4 * (max_row // 2),
+        rounding_rule=ROUNDING_RULE,
+        calibration_episodes=CALIBRATION_EPISODES,
+        calibration_seed=CALIBRATION_SEED,
+    )
+    return ctx
