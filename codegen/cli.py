@@ -1,4 +1,5 @@
-"""`tenet-export SENTENCE... -o OUT`: one sentence -> a C header (or ONNX model) of its policy.
+"""`tenet-export SENTENCE [SENTENCE...] -o OUT`: a sentence -> a C header (or ONNX model) of its
+policy; several sentences (each one quoted argument) -> one policy-bank header.
 
 Heavy modules (torch, transformers) are imported only after the arguments and the output path
 have been checked, so a mistake is reported at once, and nothing simulator-related is imported.
@@ -24,14 +25,20 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog=PROG,
         description="Turn a task sentence into a dependency-free C99 header (or ONNX model) of its policy.",
-        epilog='example: tenet-export pick the puck and place it -o policy.h   (quotes optional)',
+        epilog='examples: tenet-export "pick the puck and place it" -o policy.h\n'
+               '          tenet-export "open the drawer" "close the drawer" -o bank.h   (a policy bank)',
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("sentence", nargs="+", help="the task in words; several words are joined with spaces")
+    p.add_argument("sentence", nargs="+",
+                   help="the task in words, one quoted argument per sentence; several sentences give a policy bank")
     p.add_argument("-o", "--output", required=True, help="output file (.h for C, .onnx for ONNX)")
     p.add_argument("--checkpoint", default="mt50", help="shipped checkpoint name or a path (default: mt50)")
     p.add_argument("--encoder", default=None,
                    help="local directory of the checkpoint's text encoder, if it lives elsewhere than recorded")
     p.add_argument("--precision", default="f32", choices=("f32", "int8"), help="weight precision (default f32)")
+    p.add_argument("--calibration", default=None, metavar="OBS.npy",
+                   help="int8: observations (n, obs_dim) to calibrate the activation scales on, instead of "
+                        "the instructed task's expert states from the local dataset")
     p.add_argument("--name", default="tenet_policy",
                    help="C prefix: NAME_act(), NAME_OBS_DIM, ... (default tenet_policy)")
     p.add_argument("--format", default=None, choices=FORMATS, help="output format (default: from the -o suffix)")
@@ -88,21 +95,54 @@ def write_atomic(path: Path, data: bytes) -> None:
             os.unlink(tmp)
 
 
+def parse_sentences(args: list[str]) -> list[str]:
+    """Each positional argument is one sentence. Several one-word arguments are almost surely an
+    unquoted sentence; a bank may not repeat a sentence."""
+    from tenet.codegen.instantiate import normalise_sentence
+
+    sentences = [normalise_sentence(a) for a in args]
+    if len(sentences) > 1 and all(len(s.split()) == 1 for s in sentences):
+        raise TenetError(f'several one-word sentences: did you forget the quotes? (e.g. "{" ".join(sentences)}")')
+    seen: set[str] = set()
+    for s in sentences:
+        if s in seen:
+            raise TenetError(f'duplicate sentence in the bank: "{s}" (give each sentence once)')
+        seen.add(s)
+    return sentences
+
+
+def load_calibration(path: str | None):
+    """--calibration FILE.npy -> float32 (n, obs_dim) array (shape checked against the policy later)."""
+    if path is None:
+        return None
+    import numpy as np
+
+    try:
+        obs = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise TenetError(f"cannot read calibration observations '{path}': {exc}") from None
+    if obs.ndim != 2 or obs.shape[0] == 0 or not np.issubdtype(obs.dtype, np.number):
+        raise TenetError(f"calibration observations '{path}' must be a numeric (n, obs_dim) array, got {obs.shape}")
+    return obs.astype(np.float32)
+
+
 def export(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from tenet.codegen.emit_c import check_name
-    from tenet.codegen.instantiate import EXTRAPOLATION_COSINE, normalise_sentence
+    from tenet.codegen.instantiate import EXTRAPOLATION_COSINE
 
-    sentence = normalise_sentence(args.sentence)
+    sentences = parse_sentences(args.sentence)
+    bank = len(sentences) > 1
     name = check_name(args.name)
     output = check_output(Path(args.output))
     fmt = resolve_format(output, args.format)
-    if args.precision == "int8" and fmt == "c":
-        from tenet.codegen.emit_c import _context_int8  # raises the "not implemented yet" error
-
-        _context_int8(None, {})
     if fmt == "onnx" and args.precision != "f32":
         raise TenetError("ONNX export is float32 only (drop --precision int8)")
+    if fmt == "onnx" and bank:
+        raise TenetError("ONNX export takes one sentence (policy banks are C headers: use a .h output)")
+    if args.calibration is not None and args.precision != "int8":
+        raise TenetError("--calibration is for --precision int8 only")
+    calibration = load_calibration(args.calibration)
     command = shlex.join([PROG, *(argv if argv is not None else sys.argv[1:])])
 
     from tenet.cli import limit_threads, warn
@@ -111,29 +151,52 @@ def export(argv: list[str] | None = None) -> int:
     from tenet.codegen import instantiate as inst
 
     ckpt = inst.load(args.checkpoint)
-    policy = inst.instantiate(ckpt, sentence, encoder=args.encoder, prog=PROG)
+    policies = [inst.instantiate(ckpt, s, encoder=args.encoder, prog=PROG) for s in sentences]
+    notes: list[str] = []
     if fmt == "c":
-        from tenet.codegen.emit_c import render_header, weight_bytes
+        from tenet.codegen import emit_c
 
-        data = render_header(policy, name=name, filename=output.name, command=command,
-                             precision=args.precision).encode("utf-8")
-        nbytes = weight_bytes(policy, args.precision)
+        units = policies
+        if args.precision == "int8":
+            from tenet.codegen.quantize import quantize_policy
+
+            units = [quantize_policy(p, calibration) for p in policies]
+            notes = [q.calibration for q in units]
+        if bank:
+            text = emit_c.render_bank(units, name=name, filename=output.name, command=command,
+                                      precision=args.precision)
+        else:
+            text = emit_c.render_header(units[0], name=name, filename=output.name, command=command,
+                                        precision=args.precision)
+        data = text.encode("utf-8")
+        nbytes = emit_c.bank_weight_bytes(policies, args.precision)
     else:
         from tenet.codegen.emit_onnx import onnx_bytes
 
-        data = onnx_bytes(policy, command=command)
-        nbytes = 4 * policy.param_count
+        data = onnx_bytes(policies[0], command=command)
+        nbytes = 4 * policies[0].param_count
     write_atomic(output, data)
 
-    n = policy.nearest
+    first = policies[0]
     if not args.quiet:
-        print(f"{PROG}: wrote {output} ({fmt}, {args.precision}, {len(data):,} bytes)")
-        print(f"  policy      {policy.spec.describe()}, {policy.param_count:,} parameters, {nbytes:,} weight bytes")
-        print(f"  checkpoint  {policy.checkpoint_path.name} ({policy.suite}, sha256 {policy.checkpoint_sha256[:12]}...)")
-        print(f"  nearest     [{n.task}] \"{n.text}\" (cosine {n.cosine:.3f})")
-    if n.cosine < EXTRAPOLATION_COSINE:
-        warn(PROG, f"the sentence is unlike every training description (best cosine {n.cosine:.2f} < "
-                   f"{EXTRAPOLATION_COSINE}): the policy is an extrapolation")
+        kind = f"bank of {len(policies)} policies, " if bank else ""
+        print(f"{PROG}: wrote {output} ({fmt}, {kind}{args.precision}, {len(data):,} bytes)")
+        print(f"  policy      {first.spec.describe()}, {first.param_count:,} parameters"
+              f"{' each' if bank else ''}, {nbytes:,} weight bytes")
+        print(f"  checkpoint  {first.checkpoint_path.name} ({first.suite}, sha256 {first.checkpoint_sha256[:12]}...)")
+        for k, policy in enumerate(policies):
+            n = policy.nearest
+            label = f"  task {k:<6}" if bank else "  nearest   "
+            lead = f'"{policy.sentence}" -> ' if bank else ""
+            print(f"{label} {lead}[{n.task}] \"{n.text}\" (cosine {n.cosine:.3f})")
+            if notes:
+                print(f"  {'':<10} calibrated on {notes[k]}")
+    for policy in policies:
+        n = policy.nearest
+        if n.cosine < EXTRAPOLATION_COSINE:
+            about = f' "{policy.sentence}"' if bank else ""
+            warn(PROG, f"the sentence{about} is unlike every training description (best cosine {n.cosine:.2f} < "
+                       f"{EXTRAPOLATION_COSINE}): the policy is an extrapolation")
     return 0
 
 

@@ -202,7 +202,7 @@ def calibration_observations(policy, episodes: int = CALIBRATION_EPISODES,
     if task not in suite.task_names:
         raise TenetError(
             f"calibration data cannot be obtained: the nearest training task '{task}' is not a task of "
-            f"suite {policy.suite} (pass calibration observations instead)"
+            f"suite {policy.suite} (give observations with --calibration OBS.npy)"
         )
     try:
         return _expert_states(policy.suite, task, int(episodes), int(seed))

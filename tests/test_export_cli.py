@@ -32,7 +32,7 @@ def stderr_lines(proc) -> list[str]:
 
 def test_export_twice_is_byte_identical_and_reports(tmp_path, ckpt_path):
     out = tmp_path / "policy.h"
-    args = ["pick", "the", "puck", "-o", "policy.h", "--checkpoint", str(ckpt_path)]
+    args = ["pick the puck", "-o", "policy.h", "--checkpoint", str(ckpt_path)]
     first = run(args, tmp_path)
     assert first.returncode == 0, first.stderr
     data = out.read_bytes()
@@ -43,7 +43,7 @@ def test_export_twice_is_byte_identical_and_reports(tmp_path, ckpt_path):
     second = run(args, tmp_path)
     assert second.returncode == 0, second.stderr
     assert out.read_bytes() == data
-    assert b'"pick the puck"' in data  # unquoted words joined into one sentence
+    assert b'"pick the puck"' in data
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], "temp files left behind"
 
 
@@ -62,7 +62,10 @@ BAD = {
     "keyword name": (["reach", "--name", "static"], "keyword"),
     "missing output dir": (["reach", "-o", "nodir/sub/p.h"], "does not exist"),
     "unknown suffix": (["reach", "-o", "p.txt"], "format"),
-    "int8 not yet": (["reach", "--precision", "int8"], "int8 export is not implemented yet"),
+    "unquoted words": (["reach", "the", "goal"], "several one-word sentences: did you forget the quotes?"),
+    "duplicate bank sentence": (["reach the goal", "open the door", "reach  the goal"], "duplicate sentence"),
+    "int8 onnx": (["reach", "--precision", "int8", "-o", "p.onnx"], "float32 only"),
+    "int8 without calibration data": (["reach", "--precision", "int8"], "calibration data cannot be obtained"),
 }
 
 
@@ -100,7 +103,7 @@ def test_bad_checkpoints_fail_cleanly(tmp_path):
     out_dir.mkdir()
     (out_dir / "p.h").write_text("previous export\n")
     for case, (ckpt, message) in _checkpoint_cases(tmp_path).items():
-        proc = run(["reach", "the", "goal", "-o", "p.h", "--checkpoint", ckpt], out_dir)
+        proc = run(["reach the goal", "-o", "p.h", "--checkpoint", ckpt], out_dir)
         lines = stderr_lines(proc)
         assert proc.returncode == 2, (case, proc.stderr)
         assert len(lines) == 1 and message in lines[0], (case, lines)
@@ -149,7 +152,7 @@ def test_shipped_checkpoint_export(tmp_path):
     except TenetError as exc:
         print(f"skipping: {exc}")
         pytest.skip(f"shipped mt50 checkpoint absent: {exc}")
-    proc = run(["pick", "the", "puck", "and", "place", "it", "-o", "policy.h"], tmp_path)
+    proc = run(["pick the puck and place it", "-o", "policy.h"], tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "nearest" in proc.stdout
     text = (tmp_path / "policy.h").read_text()
