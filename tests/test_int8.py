@@ -1,0 +1,285 @@
+"""int8 export: the C header equals the numpy reference (tenet.codegen.quantize) bit for bit --
+every integer of every layer and the final floats -- on random, adversarial and real inputs, with
+the portable loop and with the DSP loop on emulated SXTB16/SMLAD; plus the header contract.
+
+Tolerance is 0 LSB: both sides run the same integer arithmetic and the same float32 operations in
+the same order, so any difference is a rounding-rule mismatch, the bug this file exists to catch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tenet.codegen import cpolicy, emit_c, quantize
+from tenet.codegen.instantiate import Nearest, instantiate, load
+
+ROOT = Path(__file__).resolve().parents[1]
+STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-ffp-contract=off"]
+
+
+def unit(seed: int, dim: int = 384) -> np.ndarray:
+    z = np.random.default_rng(seed).normal(size=dim).astype(np.float32)
+    return z / np.linalg.norm(z)
+
+
+@pytest.fixture(scope="module")
+def ckpt(tmp_path_factory):
+    from tenet.checkpoint import random_checkpoint
+
+    return load(random_checkpoint(tmp_path_factory.mktemp("ckpt") / "random.safetensors", suite="mt10"))
+
+
+@pytest.fixture(scope="module")
+def policy(ckpt):
+    return instantiate(ckpt, "reach the goal", embedding=unit(0))
+
+
+def synthetic_obs(policy, n: int, seed: int, spread: float = 1.0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return (policy.obs_mean + spread * policy.obs_std * rng.normal(size=(n, policy.spec.obs_dim))).astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def quantized(policy):
+    return quantize.quantize(policy, synthetic_obs(policy, 400, 1), "400 synthetic observations (test)")
+
+
+def recorded_obs() -> np.ndarray:
+    """The firmware's recording of real reach-v3 observations (exact float32 bit patterns)."""
+    rec = json.loads((ROOT / "firmware_examples" / "data" / "reach-v3.json").read_text())
+    bits = np.array([[int(v, 16) for v in row] for row in rec["obs_bits"]], dtype=np.uint32)
+    return bits.view(np.float32)
+
+
+def adversarial_obs(policy, n: int = 600) -> np.ndarray:
+    """Wide, extreme and non-finite inputs: saturation, clamping and the NaN -> mean rule."""
+    obs = synthetic_obs(policy, n, 7, spread=4.0)
+    rng = np.random.default_rng(8)
+    obs[::5] *= 1e3
+    obs[1::9] = np.float32(3e38) * np.sign(rng.normal(size=(len(obs[1::9]), obs.shape[1]))).astype(np.float32)
+    obs[2::7, rng.integers(0, obs.shape[1])] = np.nan
+    obs[3::11, 5] = np.inf
+    obs[4::13, 6] = -np.inf
+    obs[5] = np.nan
+    return obs
+
+
+def report(name: str, got: np.ndarray, want: np.ndarray) -> list[str]:
+    """Every mismatch (position, actual, reference), CMSIS-NN validate() style."""
+    bad = np.argwhere(got != want)
+    lines = [f"{name}{tuple(int(i) for i in idx)}: C {got[tuple(idx)]!r} numpy {want[tuple(idx)]!r}" for idx in bad]
+    for line in lines:
+        print("MISMATCH", line)
+    return lines
+
+
+# ---- a C program that prints every intermediate integer of the header ---------------------------
+
+INTERNALS_C = r"""
+#include <stdio.h>
+#include "{header}"
+int main(void)
+{{
+    float obs[{P}_OBS_DIM], act[{P}_ACT_DIM];
+    int8_t x[{P}__L0_ROW], h0[{P}__L1_ROW], h1[{P}__L2_ROW];
+    uint32_t scratch[{P}__SCRATCH_WORDS];
+    const {p}__params *prm = &{p}__tasks[0];
+    size_t k;
+    while (fread(obs, sizeof obs, 1, stdin) == 1) {{
+        for (k = 0; k < {P}__L0_ROW; ++k) x[k] = 0;
+        for (k = 0; k < {P}__L1_ROW; ++k) h0[k] = 0;
+        for (k = 0; k < {P}__L2_ROW; ++k) h1[k] = 0;
+        {p}__quantize_input_s8(obs, {p}__obs_mean, prm->in_mul, {P}_OBS_DIM, x);
+        {p}__dense_relu_s8(x, {P}__L0_ROW, prm->w0, prm->b0, prm->m0, prm->s0, {P}__L0_OUT, scratch, h0);
+        {p}__dense_relu_s8(h0, {P}__L1_ROW, prm->w1, prm->b1, prm->m1, prm->s1, {P}__L1_OUT, scratch, h1);
+        {p}__dense_out_s8(h1, {P}__L2_ROW, prm->w2, prm->b2, prm->deq, {P}_ACT_DIM, scratch, act);
+        fwrite(x, 1, {P}_OBS_DIM, stdout);
+        fwrite(h0, 1, {P}__L0_OUT, stdout);
+        fwrite(h1, 1, {P}__L1_OUT, stdout);
+        fwrite(act, sizeof act, 1, stdout);
+        {p}_act(obs, act); /* the public function must give the same bits */
+        fwrite(act, sizeof act, 1, stdout);
+    }}
+    return 0;
+}}
+"""
+
+
+def run_internals(tmp_path: Path, header: Path, obs: np.ndarray, defines: tuple[str, ...] = (),
+                  cc: str = "gcc", opt: str = "-O2") -> dict[str, np.ndarray]:
+    src = tmp_path / "internals.c"
+    src.write_text(INTERNALS_C.format(header=header.name, P="TENET_POLICY", p="tenet_policy"))
+    exe = tmp_path / f"internals{len(defines)}{cc}{opt}"
+    proc = subprocess.run([cc, *STRICT, opt, *defines, f"-I{tmp_path}", str(src), "-o", str(exe)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[:3000]
+    out = subprocess.run([str(exe)], input=np.ascontiguousarray(obs, np.float32).tobytes(), capture_output=True,
+                         check=True).stdout
+    n = obs.shape[0]
+    rec = np.dtype([("x", "i1", 39), ("h0", "i1", 256), ("h1", "i1", 128), ("act", "<f4", 4), ("pub", "<f4", 4)])
+    arr = np.frombuffer(out, dtype=rec, count=n)
+    return {k: arr[k] for k in rec.names}
+
+
+def write_header(tmp_path: Path, q, name: str = "tenet_policy") -> Path:
+    path = tmp_path / f"{name}.h"
+    path.write_text(emit_c.render_header(q, name=name, filename=path.name, command="pytest", precision="int8"))
+    return path
+
+
+def check_all_bits(c: dict[str, np.ndarray], q, obs: np.ndarray, label: str) -> None:
+    ref = q.forward(obs)
+    lines = []
+    lines += report(f"{label} x", c["x"].astype(np.int32), ref["x"][:, :39])
+    lines += report(f"{label} h0", c["h0"].astype(np.int32), ref["h0"])
+    lines += report(f"{label} h1", c["h1"].astype(np.int32), ref["h1"])
+    lines += report(f"{label} act bits", c["act"].view(np.uint32), ref["act"].view(np.uint32))
+    lines += report(f"{label} public act bits", c["pub"].view(np.uint32), ref["act"].view(np.uint32))
+    assert not lines, f"{len(lines)} mismatches (first: {lines[:5]})"
+
+
+@pytest.mark.parametrize("defines", [(), ("-DTENET_POLICY__S8_EMULATE_DSP",)], ids=["portable", "dsp-emulated"])
+def test_every_integer_matches_numpy(tmp_path, quantized, policy, defines):
+    header = write_header(tmp_path, quantized)
+    obs = np.concatenate([synthetic_obs(policy, 1500, 3), adversarial_obs(policy), recorded_obs()])
+    check_all_bits(run_internals(tmp_path, header, obs, defines), quantized, obs, "+".join(defines) or "portable")
+    assert "TENET_POLICY__S8_DSP" in header.read_text()
+
+
+def test_cffi_actions_match_numpy_bit_for_bit(tmp_path, quantized, policy):
+    cpol = cpolicy.load_header(write_header(tmp_path, quantized))
+    obs = np.concatenate([synthetic_obs(policy, 3000, 4), adversarial_obs(policy), recorded_obs()])
+    got = cpol.batch(obs)
+    want = quantized.act(obs)
+    lines = report("act bits (batch)", got.view(np.uint32), want.view(np.uint32))
+    one = np.stack([cpol(o) for o in obs[:200]])
+    lines += report("act bits (single call)", one.view(np.uint32), want[:200].view(np.uint32))
+    assert not lines, f"{len(lines)} mismatches"
+    assert np.all(np.isfinite(got)) and np.abs(got).max() <= 1.0
+
+
+def test_clang_and_O3_agree(tmp_path, quantized, policy):
+    if not shutil.which("clang"):
+        pytest.skip("clang is not installed (apt-get install -y clang)")
+    header = write_header(tmp_path, quantized)
+    obs = np.concatenate([synthetic_obs(policy, 500, 5), adversarial_obs(policy, 200)])
+    for cc, opt in (("clang", "-O3"), ("gcc", "-O3"), ("clang", "-O0")):
+        check_all_bits(run_internals(tmp_path, header, obs, cc=cc, opt=opt), quantized, obs, f"{cc} {opt}")
+
+
+def test_real_expert_calibration_and_inputs(tmp_path, ckpt):
+    """The documented calibration source: expert states of the nearest training task, loaded
+    (collected on first use, ~6 s) from the local dataset; C == numpy on those real states."""
+    base = instantiate(ckpt, "reach the goal", embedding=unit(1))
+    policy = dataclasses.replace(base, nearest=Nearest(task="reach-v3", text="reach the goal", cosine=1.0))
+    obs, note = quantize.calibration_observations(policy)
+    assert obs.shape[1] == 39 and obs.shape[0] > 50 and "reach-v3" in note and "4 expert episodes" in note
+    again, _ = quantize.calibration_observations(policy)
+    np.testing.assert_array_equal(obs, again)  # deterministic
+    q = quantize.quantize_policy(policy)
+    assert q.calibration == note
+    header = write_header(tmp_path, q)
+    assert "reach-v3" in header.read_text().split("*/", 1)[0]
+    cpol = cpolicy.load_header(header)
+    real = np.concatenate([obs, recorded_obs()])
+    got, want = cpol.batch(real), q.act(real)
+    assert not report("real act bits", got.view(np.uint32), want.view(np.uint32))
+    # on the states it was calibrated on, int8 follows the float policy closely
+    delta = np.abs(got - policy.reference_act(real))
+    print(f"int8 vs f32 on {len(real)} real states: max |da| {delta.max():.4f}, mean {delta.mean():.5f}")
+    assert delta.max() < 0.1
+
+
+def test_calibration_data_cannot_be_obtained(policy):
+    from tenet.errors import TenetError
+
+    with pytest.raises(TenetError, match="calibration data cannot be obtained: .*task-0"):
+        quantize.calibration_observations(policy)
+    with pytest.raises(TenetError, match="calibration data cannot be obtained: expected observations"):
+        quantize.quantize(policy, np.zeros((5, 7), np.float32))
+
+
+def test_requantisation_constants(quantized):
+    for layer in quantized.layers:
+        acc_bound = np.abs(layer.b.astype(np.int64)) + 127 * np.abs(layer.w.astype(np.int64)).sum(axis=1)
+        assert acc_bound.max() < 2**31  # no input can overflow the int32 accumulator
+        assert np.all(layer.w[:, layer.n_in:] == 0) and layer.row % 4 == 0
+        if layer.relu:
+            assert np.all((layer.shift >= 1) & (layer.shift <= 62))
+            assert np.all((layer.mult >= 2**30) & (layer.mult < 2**31))
+            real = layer.in_scale * layer.w_scale / layer.out_scale
+            approx = layer.mult.astype(np.float64) * 2.0 ** -layer.shift.astype(np.float64)
+            assert np.max(np.abs(approx / real - 1)) < 2**-30
+    for m in (1e-12, 3e-5, 0.7, 1.0, 1.9999999999, 12345.0):
+        mult, shift = quantize.multiplier_shift(m)
+        assert 1 <= shift <= 62 and 0 < mult < 2**31
+        assert abs(mult * 2.0**-shift / m - 1) < 2**-29 or m < 2**-32
+
+
+def test_weight_budget_and_determinism(policy, quantized):
+    assert quantize.weight_bytes(policy) == quantized.weight_bytes <= 50 * 1024
+    a = emit_c.render_header(quantized, precision="int8", command="x")
+    b = emit_c.render_header(quantize.quantize(policy, synthetic_obs(policy, 400, 1), "400 synthetic observations (test)"),
+                             precision="int8", command="x")
+    assert a == b
+    head = a.split("*/", 1)[0]
+    for text in ("Precision:     int8", "round half up", "Calibration:", "(int64(acc) * mult + 2^(shift-1)) >> shift",
+                 "sha256 " + policy.checkpoint_sha256, "__ARM_FEATURE_DSP"):
+        assert text in head or text in a, text
+    assert "#include <stdio.h>" not in a and "math.h" not in a
+
+
+@pytest.mark.parametrize("cc", ["gcc", "clang", "g++", "clang++"])
+def test_header_compiles_strictly_no_heap_no_libm(tmp_path, quantized, cc):
+    if not shutil.which(cc):
+        pytest.skip(f"{cc} is not installed")
+    header = write_header(tmp_path, quantized)
+    cxx = cc.endswith("++")
+    src = tmp_path / ("use.cpp" if cxx else "use.c")
+    src.write_text(f'#include "{header.name}"\nvoid use(const float *o, float *a);\n'
+                   "void use(const float *o, float *a) { tenet_policy_act(o, a); }\n")
+    flags = ["-std=c++11", "-Wall", "-Wextra", "-Wpedantic", "-Werror"] if cxx else STRICT
+    obj = tmp_path / "use.o"
+    proc = subprocess.run([cc, *flags, "-O2", "-c", str(src), "-o", str(obj)], capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[:3000]
+    undefined = subprocess.run(["nm", "-u", str(obj)], capture_output=True, text=True).stdout.split()
+    assert not set(undefined) & {"malloc", "free", "calloc", "lrintf", "roundf", "floorf", "memcpy"}, undefined
+
+
+def test_cortex_m_builds_use_smlad(tmp_path, quantized):
+    if not shutil.which("arm-none-eabi-gcc"):
+        pytest.skip("arm-none-eabi-gcc is not installed (apt-get install -y gcc-arm-none-eabi)")
+    header = write_header(tmp_path, quantized)
+    src = tmp_path / "m.c"
+    src.write_text(f'#include "{header.name}"\nvoid use(const float *o, float *a);\n'
+                   "void use(const float *o, float *a) { tenet_policy_act(o, a); }\n")
+    for cpu, fpu, expect in (("cortex-m4", ["-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"], True),
+                             ("cortex-m3", ["-mfloat-abi=soft"], False)):
+        obj = tmp_path / f"{cpu}.o"
+        proc = subprocess.run(["arm-none-eabi-gcc", *STRICT, "-O2", f"-mcpu={cpu}", "-mthumb", *fpu, "-c", str(src),
+                               "-o", str(obj)], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr[:3000]
+        dis = subprocess.run(["arm-none-eabi-objdump", "-d", str(obj)], capture_output=True, text=True).stdout
+        assert ("\tsmlad\t" in dis) == expect and ("\tsxtb16\t" in dis) == expect, cpu
+
+
+def test_cli_int8_with_calibration_file(tmp_path, ckpt, policy):
+    np.save(tmp_path / "cal.npy", synthetic_obs(policy, 300, 9))
+    proc = subprocess.run([sys.executable, "-m", "tenet.codegen.cli", "reach the goal", "-o", "p8.h", "--precision",
+                           "int8", "--calibration", "cal.npy", "--checkpoint", str(ckpt.path)],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "int8" in proc.stdout and "47,164 weight bytes" in proc.stdout and "calibrated on 300" in proc.stdout
+    text = (tmp_path / "p8.h").read_text()
+    assert "Precision:     int8" in text and "300 caller-supplied observations" in text
+    bad = subprocess.run([sys.executable, "-m", "tenet.codegen.cli", "reach", "-o", "p.h", "--calibration", "cal.npy",
+                          "--checkpoint", str(ckpt.path)], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "--calibration is for --precision int8 only" in bad.stderr
