@@ -45,6 +45,27 @@ add_test(NAME kernels_f32_O2_O3_bit_identical
          COMMAND ${CMAKE_COMMAND} -DA=$<TARGET_FILE:test_kernels_f32_O2> -DB=$<TARGET_FILE:test_kernels_f32_O3>
                  -P ${RUNTIME_DIR}/tests/compare_digests.cmake)
 
+# int8: the same test source as the portable loop (O2, O3) and as the SXTB16/SMLAD loop on host
+# emulations of the instructions (TENET_S8_EMULATE_DSP); all three must print the same digest.
+foreach(variant O2 O3 dsp_emulated)
+  add_executable(test_kernels_s8_${variant} ${RUNTIME_DIR}/tests/test_kernels_s8.c)
+  target_include_directories(test_kernels_s8_${variant} PRIVATE ${RUNTIME_DIR})
+  if(variant STREQUAL "dsp_emulated")
+    target_compile_options(test_kernels_s8_${variant} PRIVATE -O2 ${TENET_WARN} ${TENET_FP})
+    target_compile_definitions(test_kernels_s8_${variant} PRIVATE TENET_S8_EMULATE_DSP)
+  else()
+    target_compile_options(test_kernels_s8_${variant} PRIVATE -${variant} ${TENET_WARN} ${TENET_FP})
+  endif()
+  add_test(NAME kernels_s8_${variant} COMMAND test_kernels_s8_${variant})
+  set_tests_properties(kernels_s8_${variant} PROPERTIES PASS_REGULAR_EXPRESSION "TENET KERNEL TESTS PASSED")
+endforeach()
+add_test(NAME kernels_s8_O2_O3_bit_identical
+         COMMAND ${CMAKE_COMMAND} -DA=$<TARGET_FILE:test_kernels_s8_O2> -DB=$<TARGET_FILE:test_kernels_s8_O3>
+                 -P ${RUNTIME_DIR}/tests/compare_digests.cmake)
+add_test(NAME kernels_s8_portable_dsp_bit_identical
+         COMMAND ${CMAKE_COMMAND} -DA=$<TARGET_FILE:test_kernels_s8_O2> -DB=$<TARGET_FILE:test_kernels_s8_dsp_emulated>
+                 -P ${RUNTIME_DIR}/tests/compare_digests.cmake)
+
 # ---- host harness for one generated header ------------------------------------------------
 if(TENET_POLICY_HEADER)
   get_filename_component(_header "${TENET_POLICY_HEADER}" ABSOLUTE)
@@ -53,17 +74,24 @@ if(TENET_POLICY_HEADER)
   endif()
   set(_name "${TENET_POLICY_NAME}")
   if(NOT _name)
-    file(STRINGS "${_header}" _act_line REGEX "^static inline void [A-Za-z][A-Za-z0-9_]*_act\\(const float \\*obs")
+    file(STRINGS "${_header}" _act_line REGEX "^static inline void [A-Za-z][A-Za-z0-9_]*_act(_task)?\\((size_t task, )?const float \\*obs")
     if(NOT _act_line)
       message(FATAL_ERROR "'${_header}' is not a tenet-export header (no <name>_act function)")
     endif()
-    string(REGEX REPLACE "^static inline void ([A-Za-z][A-Za-z0-9_]*)_act\\(.*" "\\1" _name "${_act_line}")
+    string(REGEX REPLACE "^static inline void ([A-Za-z][A-Za-z0-9_]*)_act(_task)?\\(.*" "\\1" _name "${_act_line}")
   endif()
+  file(STRINGS "${_header}" _bank_line REGEX "^static inline void ${_name}_act_task\\(")
   string(TOUPPER "${_name}" _NAME)
   set(_cfg_dir ${CMAKE_CURRENT_BINARY_DIR}/harness_config)
+  if(_bank_line)  # a policy bank: task 0 stands for the plain act
+    set(_act_defs "#define TENET_HARNESS_ACT(obs, act) ${_name}_act_task(0, (obs), (act))\n"
+                  "#define TENET_HARNESS_ACT_TASK ${_name}_act_task\n#define TENET_HARNESS_TASK_COUNT ${_NAME}_TASK_COUNT\n")
+  else()
+    set(_act_defs "#define TENET_HARNESS_ACT ${_name}_act\n")
+  endif()
   file(WRITE ${_cfg_dir}/tenet_harness_config.h
        "#include \"${_header}\"\n"
-       "#define TENET_HARNESS_ACT ${_name}_act\n"
+       ${_act_defs}
        "#define TENET_HARNESS_OBS_DIM ${_NAME}_OBS_DIM\n"
        "#define TENET_HARNESS_ACT_DIM ${_NAME}_ACT_DIM\n"
        "#define TENET_HARNESS_PARAM_COUNT ${_NAME}_PARAM_COUNT\n")
