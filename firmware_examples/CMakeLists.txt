@@ -60,6 +60,20 @@ endfunction()
 tenet_firmware(tenet_fw common/main.c)
 tenet_firmware(tenet_bench common/bench.c ${TENET_FW_BENCH_SOURCES})
 
+# No-libc check image (Cortex-M): startup + policy + data, nothing else; exit status = mismatches.
+set(TENET_FW_MIN_ELF "")
+if(CMAKE_SYSTEM_PROCESSOR STREQUAL "arm")
+  add_executable(tenet_min common/main_min.c common/arm_cortexm_min_startup.c)
+  set_target_properties(tenet_min PROPERTIES SUFFIX ".elf")
+  target_include_directories(tenet_min PRIVATE ${TENET_GEN_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/common)
+  target_compile_options(tenet_min PRIVATE ${TENET_FW_WARNINGS} -O2 -g -fno-tree-loop-distribute-patterns) # no memcpy/memset calls
+  target_link_options(tenet_min PRIVATE -nostdlib -T${TENET_FW_LINKER_SCRIPT} -L${TENET_FW_LINK_SEARCH}
+                      -Wl,-Map=${CMAKE_BINARY_DIR}/tenet_min.map)
+  target_link_libraries(tenet_min PRIVATE gcc)
+  set_property(TARGET tenet_min APPEND PROPERTY LINK_DEPENDS ${TENET_FW_LINKER_SCRIPT})
+  set(TENET_FW_MIN_ELF "$<TARGET_FILE:tenet_min>")
+endif()
+
 add_custom_target(run COMMAND ${TENET_FW_QEMU} $<TARGET_FILE:tenet_fw> DEPENDS tenet_fw USES_TERMINAL)
 
 # What the Python driver (tools/tenet_fw.py) needs to run and measure the images.
@@ -69,6 +83,7 @@ file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/tenet_fw_target.json CONTENT "{
   \"qemu\": [\"${qemu_json}\"],
   \"fw_elf\": \"$<TARGET_FILE:tenet_fw>\",
   \"bench_elf\": \"$<TARGET_FILE:tenet_bench>\",
+  \"min_elf\": \"${TENET_FW_MIN_ELF}\",
   \"gen_dir\": \"${TENET_GEN_DIR}\",
   \"bench_runs\": ${TENET_FW_BENCH_RUNS}
 }

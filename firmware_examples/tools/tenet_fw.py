@@ -119,6 +119,7 @@ class Build:
     bench_elf: str
     bench_runs: int
     nm: str
+    min_elf: str = ""  # the no-libc check image (Cortex-M only), "" where the target has none
 
 
 def build(target: str, build_dir: str, gen_dir: str, bench_runs: int = 16) -> Build:
@@ -135,7 +136,8 @@ def build(target: str, build_dir: str, gen_dir: str, bench_runs: int = 16) -> Bu
     with open(os.path.join(build_dir, "tenet_fw_target.json")) as handle:
         info = json.load(handle)
     nm = _cache_value(build_dir, "CMAKE_NM") or "nm"
-    return Build(target, build_dir, info["qemu"], info["fw_elf"], info["bench_elf"], info["bench_runs"], nm)
+    return Build(target, build_dir, info["qemu"], info["fw_elf"], info["bench_elf"], info["bench_runs"], nm,
+                 info.get("min_elf", ""))
 
 
 def _cache_value(build_dir: str, key: str) -> str | None:
@@ -314,6 +316,14 @@ def measure_target(target: str, build_root: str, gen_dir: str, bench: bool = Tru
                   stack_not_counted=whole["not_counted"])
     result["ram_total_bytes"] = result["ram_bytes"] + whole["bytes"]  # type: ignore[operator]
     result["ok"] = check_passed(check)
+    if built.min_elf:
+        # no stdio, no libc: exit status = number of mismatching action entries
+        small = run_qemu(built.qemu, built.min_elf)
+        sizes = elf_sizes(built.min_elf)
+        result.update(min_returncode=small.returncode, min_ok=small.returncode == 0,
+                      min_flash_bytes=sizes["flash_bytes"], min_text_rodata_bytes=sizes["text"] + sizes["rodata"],
+                      min_ram_bytes=sizes["ram_bytes"])
+        result["ok"] = result["ok"] and small.returncode == 0
     if bench:
         timed = run_qemu(built.qemu, built.bench_elf, icount=True)
         result["bench_qemu_seconds"] = round(timed.seconds, 3)
@@ -325,19 +335,22 @@ def measure_target(target: str, build_root: str, gen_dir: str, bench: bool = Tru
 
 def summary_table(results: list[dict[str, object]]) -> str:
     """Fixed-width table for the console."""
-    head = ("target", "result", "flash B", "RAM B", "stack B", "policy B", "instr/inf (QEMU)", "QEMU s")
+    head = ("target", "result", "flash B", "RAM B", "stack B", "policy B", "no-libc flash B", "instr/inf (QEMU)",
+            "QEMU s")
     rows = [head]
     for r in results:
         rows.append((str(r["target"]), "OK" if r.get("ok") else str(r.get("error", "MISMATCH")),
                      str(r.get("flash_bytes", "-")), str(r.get("ram_bytes", "-")),
                      str(r.get("stack_main_bytes", "-")), str(r.get("policy_bytes", "-")),
+                     str(r.get("min_flash_bytes", "-")),
                      f"{r['instructions_per_inference']:,}" if "instructions_per_inference" in r else "-",
                      str(r.get("qemu_seconds", "-"))))
     widths = [max(len(row[k]) for row in rows) for k in range(len(head))]
     lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)) for row in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
     notes = ("flash = .text+.rodata+.data image; RAM = .data+.bss; stack = worst path from main over "
-             "own code (-fcallgraph-info=su, libc excluded);\ninstr/inf = instructions per inference "
+             "own code (-fcallgraph-info=su, libc excluded);\nno-libc flash = the same check without stdio/newlib "
+             "(tenet_min.elf, Cortex-M);\ninstr/inf = instructions per inference "
              "counted by QEMU -icount shift=0, not cycles.")
     return "\n".join(lines) + "\n" + notes
 
