@@ -6,7 +6,13 @@ Batch 1, one core, median of many timed repeats after warm-up (DESIGN §3.4):
   stepping a Meta-World env (policy + simulation); and the C loop on both cores at once (two
   independent processes). Prints a table and, with --json, writes every number.
 
-Subcommands: `hz` now; `mcu` (firmware cycle counts) is added by the firmware work.
+`hz` also times the int8 header (C loop and cffi), calibrated on the instructed task's expert
+states (or, where the checkpoint's suite cannot provide them, on the benchmark's own synthetic
+observations, which only changes the scales, not the speed).
+
+`tenet-bench mcu`: per firmware target and precision, flash (.text + .rodata), RAM (.data + .bss +
+stack) and instructions per inference counted by QEMU (not cycles), from the real ELF images built
+by firmware_examples/ (tools/mcu_report.py).
 """
 
 from __future__ import annotations
@@ -42,6 +48,18 @@ def build_parser() -> argparse.ArgumentParser:
     hz.add_argument("--repeats", type=int, default=15, help="timed repeats per backend; the median is reported")
     hz.add_argument("--sim-steps", type=int, default=1000, help="MuJoCo steps for the closed-loop figures (0: skip)")
     hz.add_argument("--json", default=None, help="write all results to this JSON file")
+    mcu = sub.add_parser("mcu", help="flash, RAM and instructions per inference on the firmware targets (QEMU)")
+    what = mcu.add_mutually_exclusive_group()
+    what.add_argument("--header", default=None, help="a tenet-export header (its name must be tenet_policy)")
+    what.add_argument("--sentence", default=None, help=f"export this sentence (default: {DEFAULT_SENTENCE!r})")
+    mcu.add_argument("--precision", default=None, choices=("f32", "int8"),
+                     help="with --sentence: one precision (default: both)")
+    mcu.add_argument("--checkpoint", default="mt50", help="with --sentence: checkpoint name or path (default mt50)")
+    mcu.add_argument("--encoder", default=None, help="local directory of the checkpoint's encoder")
+    mcu.add_argument("--calibration", default=None, metavar="OBS.npy", help="int8: calibration observations")
+    mcu.add_argument("--targets", default=None, help="comma-separated firmware targets (default: all)")
+    mcu.add_argument("--build", default=None, help="build directory (default: build/firmware-bench)")
+    mcu.add_argument("--json", default=None, help="write all results to this JSON file")
     return p
 
 
@@ -113,11 +131,17 @@ def hz(args) -> dict:
     rng = np.random.default_rng(0)
     obs_table = (policy.obs_mean + policy.obs_std * rng.normal(size=(64, spec.obs_dim))).astype(np.float32)
 
+    q, calibration_note = _quantized(policy, obs_table)
     with tempfile.TemporaryDirectory() as tmp:
         header = Path(tmp) / "tenet_policy.h"
         header.write_text(render_header(policy, filename=header.name, command=f"{PROG} hz"), encoding="utf-8")
         bench_exe = cpolicy.build(header, "bench")
         cpol = cpolicy.load_header(header)
+        header8 = Path(tmp) / "tenet_policy_int8.h"
+        header8.write_text(render_header(q, filename=header8.name, command=f"{PROG} hz", precision="int8"),
+                           encoding="utf-8")
+        bench8_exe = cpolicy.build(header8, "bench")
+        cpol8 = cpolicy.load_header(header8)
 
     rows: dict[str, dict] = {}
     c_calls = max(args.calls * 10, 1000)
@@ -131,6 +155,8 @@ def hz(args) -> dict:
         return obs_table[state["k"]]
 
     rows["C float32, cffi"] = median_us(lambda: cpol(next_obs()), args.calls, args.repeats)
+    rows["C int8, C loop"] = c_loop(bench8_exe, c_calls, c_rep)
+    rows["C int8, cffi"] = median_us(lambda: cpol8(next_obs()), args.calls, args.repeats)
 
     tp = policy.torch_policy().eval()
     obs_t = [torch.from_numpy(o[None].copy()) for o in obs_table]
@@ -177,10 +203,36 @@ def hz(args) -> dict:
                     "compiler_flags": " ".join(cpolicy.HOST_FLAGS), "cores": os.cpu_count()},
         "rows": rows,
         "two_cores": c_two_cores(bench_exe, c_calls, c_rep),
+        "int8": _int8_summary(policy, q, cpol, cpol8, calibration_note, obs_table),
     }
     if args.sim_steps > 0:
         result["closed_loop"] = _closed_loop_all(policy, cpol, tp, args.sim_steps)
     return result
+
+
+def _quantized(policy, fallback_obs: np.ndarray):
+    """int8 policy for the Hz table: the export's own calibration, else the synthetic table."""
+    from tenet.codegen import quantize
+
+    try:
+        q = quantize.quantize_policy(policy)
+        return q, q.calibration
+    except TenetError as exc:
+        note = f"{len(fallback_obs)} synthetic observations ({exc})"
+        return quantize.quantize(policy, fallback_obs, note), note
+
+
+def _int8_summary(policy, q, cpol, cpol8, note: str, obs_table: np.ndarray) -> dict:
+    """int8 vs float32 actions of the two compiled headers, on real states where available."""
+    from tenet.codegen import quantize
+
+    try:
+        real, where = quantize.calibration_observations(policy)
+    except TenetError:
+        real, where = obs_table, "the synthetic benchmark observations"
+    d = np.abs(cpol8.batch(real) - cpol.batch(real))
+    return {"calibration": note, "weight_bytes": q.weight_bytes, "compared_on": where,
+            "max_abs_delta_action": float(d.max()), "mean_abs_delta_action": float(d.mean())}
 
 
 def _closed_loop_all(policy, cpol, tp, steps: int) -> dict:
@@ -216,6 +268,10 @@ def format_table(result: dict) -> str:
     ]
     for name, r in result["rows"].items():
         lines.append(f"{name:<28}{r['us_per_call']:>10.2f}{r['hz']:>12,.0f}{r['x_eager']:>9.1f}")
+    if "int8" in result:
+        i8 = result["int8"]
+        lines.append(f"int8: {i8['weight_bytes']:,} weight bytes; max |action int8 - float32| "
+                     f"{i8['max_abs_delta_action']:.4f} (mean {i8['mean_abs_delta_action']:.5f}) on {i8['compared_on']}")
     two = result["two_cores"]
     lines.append(f"{'C float32, 2 loops at once':<28}{'/'.join(f'{u:.2f}' for u in two['us_per_call_each']):>10}"
                  f"{two['hz_total']:>12,.0f}   (total of both cores)")
@@ -229,8 +285,118 @@ def format_table(result: dict) -> str:
     return "\n".join(lines)
 
 
+# ------------------------------------------------------------------------------------------------
+# tenet-bench mcu
+
+def _firmware_tools():
+    """firmware_examples/tools/mcu_report.py (standard library only), from the source checkout."""
+    import sys
+
+    tools = Path(__file__).resolve().parents[1] / "firmware_examples" / "tools"
+    if not (tools / "mcu_report.py").is_file():
+        raise TenetError(f"firmware examples not found at {tools} (tenet-bench mcu needs the source checkout)")
+    if str(tools) not in sys.path:
+        sys.path.insert(0, str(tools))
+    import mcu_report  # noqa: E402
+    import tenet_fw  # noqa: E402
+
+    return mcu_report, tenet_fw
+
+
+def _mcu_headers(args, tmp: Path) -> list[tuple[str, Path]]:
+    """(precision label, header path) pairs to measure."""
+    if args.header is not None:
+        header = Path(args.header)
+        if not header.is_file():
+            raise TenetError(f"no such header: {header}")
+        if args.precision is not None:
+            raise TenetError("--precision goes with --sentence (a header has its own precision)")
+        from tenet.codegen.cpolicy import header_kind
+
+        prefix, bank = header_kind(header.read_text(encoding="utf-8"))
+        if prefix != "tenet_policy" or bank:
+            raise TenetError(f"the firmware examples run a plain header named tenet_policy (this one is "
+                             f"{'a bank ' if bank else ''}'{prefix}'): export it without --name")
+        return [("header", header.resolve())]
+    from tenet.cli import limit_threads
+
+    limit_threads(1)
+    from tenet.codegen.cli import load_calibration
+    from tenet.codegen.emit_c import render_header
+    from tenet.codegen.instantiate import instantiate, load
+
+    sentence = args.sentence or DEFAULT_SENTENCE
+    ckpt = load(args.checkpoint)
+    policy = instantiate(ckpt, sentence, encoder=args.encoder, prog=PROG)
+    calibration = load_calibration(args.calibration)
+    out = []
+    for precision in ([args.precision] if args.precision else ["f32", "int8"]):
+        path = tmp / f"tenet_policy_{precision}.h"
+        path.write_text(render_header(policy, filename="tenet_policy.h", command=f"{PROG} mcu",
+                                      precision=precision, calibration=calibration if precision == "int8" else None),
+                        encoding="utf-8")
+        out.append((precision, path))
+    return out
+
+
+def mcu(args) -> dict:
+    mcu_report, tenet_fw = _firmware_tools()
+    targets = [t for t in (args.targets or ",".join(tenet_fw.TARGETS)).split(",") if t]
+    unknown = [t for t in targets if t not in tenet_fw.TARGETS]
+    if unknown:
+        raise TenetError(f"unknown target {', '.join(unknown)} (choose from {', '.join(tenet_fw.TARGETS)})")
+    build_root = Path(args.build or Path(tenet_fw.REPO_ROOT) / "build" / "firmware-bench").resolve()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, header in _mcu_headers(args, Path(tmp)):
+            try:
+                results = mcu_report.measure(str(header), targets, str(build_root / label))
+            except tenet_fw.FirmwareError as exc:
+                raise TenetError(str(exc).splitlines()[0] if "missing" in str(exc) else str(exc)) from None
+            for r in results:
+                r["policy_header"] = str(header) if label == "header" else f"tenet-export ({label})"
+                r["flash_text_rodata_bytes"] = r["text"] + r["rodata"]
+                r["ram_with_stack_bytes"] = r["data"] + r["bss"] + r["stack_main_bytes"]
+                rows.append(r)
+    return {"unit_note": "instructions per inference counted by QEMU (-icount shift=0), not cycles",
+            "targets": rows}
+
+
+def format_mcu(result: dict) -> str:
+    head = ("target", "precision", "bit-exact", "flash B (.text+.rodata)", "RAM B (.data+.bss+stack)",
+            "no-libc image flash B", "policy B", "instructions/inference (QEMU), not cycles")
+    rows = [head]
+    for r in result["targets"]:
+        rows.append((r["target"], str(r["precision"]), "yes" if r["ok"] else "NO",
+                     f"{r['flash_text_rodata_bytes']:,}", f"{r['ram_with_stack_bytes']:,}",
+                     f"{r['min_flash_bytes']:,}" if "min_flash_bytes" in r else "-",
+                     f"{r['policy_bytes']:,}", f"{r['instructions_per_inference']:,}"))
+    widths = [max(len(row[k]) for row in rows) for k in range(len(head))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths)) for row in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    lines.append("flash and RAM from the ELF section headers of the check image (newlib printf included); "
+                 "stack from -fcallgraph-info=su;")
+    lines.append("no-libc image = startup + policy + recorded data, no stdio (Cortex-M). "
+                 "Instructions are QEMU instruction counts, not cycles.")
+    return "\n".join(lines)
+
+
+def _write_json(path: str, result: dict) -> None:
+    from tenet.codegen.cli import check_output, write_atomic
+
+    out = check_output(Path(path))
+    write_atomic(out, (json.dumps(result, indent=2, sort_keys=False) + "\n").encode())
+    print(f"wrote {out}")
+
+
 def _main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.command == "mcu":
+        result = mcu(args)
+        print(format_mcu(result))
+        if args.json:
+            _write_json(args.json, result)
+        return 0 if all(r["ok"] for r in result["targets"]) else 1
     if args.command == "hz":
         result = hz(args)
         print(format_table(result))
