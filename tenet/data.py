@@ -145,13 +145,14 @@ def run_episode(env, expert, rng: np.random.Generator | None, dart_sigma: float,
         else:
             executed = label
         executed = executed.astype(np.float32)
-        obs, reward, _, truncated, info = env.step(executed)
-        terminated = info["success"] > 0.0
+        obs, reward, env_terminated, truncated, info = env.step(executed)
+        success = float(info.get("success", 0.0))  # locomotion has returns, no success
+        terminated = bool(env_terminated) or success > 0.0  # a fallen ant ends its episode too
         truncated = bool(truncated) and not terminated
         observations.append(obs)
         actions.append(executed)
         rewards.append(reward)
-        successes.append(info["success"])
+        successes.append(success)
     n = len(actions)
     term = np.zeros(n, bool)
     trunc = np.zeros(n, bool)
