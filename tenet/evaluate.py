@@ -77,6 +77,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--encoder", default=None, help="local encoder directory if not where the checkpoint says")
     p.add_argument("--backend", choices=("torch", "c"), default="torch",
                    help="torch, or c: the exported C policy drives the env and torch is compared each step")
+    p.add_argument("--precision", choices=("f32", "int8"), default="f32",
+                   help="arithmetic of the C policy with --backend c (default: f32)")
     p.add_argument("--seed", type=int, default=0, help="evaluation seed (default: 0)")
     p.add_argument("--json", default=None, help="write results as JSON to this path")
     p.add_argument("--threads", type=int, default=1, help="torch threads per process (default: 1)")
@@ -92,6 +94,8 @@ def evaluate(args: argparse.Namespace) -> dict:
 
     if args.episodes <= 0 or args.workers <= 0:
         raise TenetError("--episodes and --workers must be positive")
+    if args.precision != "f32" and args.backend != "c":
+        raise TenetError("--precision int8 needs --backend c (the torch policy is float32)")
     if (args.instruction is None) != (args.task is None):
         raise TenetError("--instruction and --task go together")
     if args.json:
@@ -121,7 +125,7 @@ def evaluate(args: argparse.Namespace) -> dict:
     jobs = [
         Job(level=level, task=task, texts=per_task[task], embeddings=encoder.embed(per_task[task], prog=PROG),
             episodes=args.episodes, seed=args.seed, backend=args.backend, checkpoint=str(ckpt.path),
-            suite=suite.name)
+            suite=suite.name, precision=args.precision)
         for level, per_task in sentence_sets.items()
         for task in tasks
     ]
@@ -130,9 +134,16 @@ def evaluate(args: argparse.Namespace) -> dict:
     for job, detail in zip(jobs, _map(run_job, jobs, args.workers, args.threads)):
         results["levels"][job.level]["per_task"][job.task] = detail["success"]
         results["levels"][job.level]["detail"][job.task] = detail
-        print(f"{PROG}: [{job.level}] {job.task:<28s} success {detail['success']:.2f}", file=sys.stderr, flush=True)
+        gaps = ""
+        if "max_abs_action_delta_c_vs_torch" in detail:
+            gaps = (f"  max|C-torch| {detail['max_abs_action_delta_c_vs_torch']:.2e}"
+                    f"  max|C-reference| {detail['max_abs_action_delta_c_vs_reference']:.2e}")
+        print(f"{PROG}: [{job.level}] {job.task:<28s} success {detail['success']:.2f}{gaps}", file=sys.stderr, flush=True)
     for level in results["levels"].values():
         level["mean_success"] = float(np.mean(list(level["per_task"].values())))
+    if args.backend == "c":
+        for key in ("max_abs_action_delta_c_vs_torch", "max_abs_action_delta_c_vs_reference"):
+            results[key] = max(d[key] for lvl in results["levels"].values() for d in lvl["detail"].values())
     first = next(iter(results["levels"].values()))
     results.update(
         mean_success=first["mean_success"],
@@ -140,7 +151,8 @@ def evaluate(args: argparse.Namespace) -> dict:
         settings={
             "checkpoint": str(ckpt.path), "checkpoint_sha256": ckpt.sha256, "suite": suite.name,
             "encoder": encoder.id, "levels": list(sentence_sets), "episodes": args.episodes,
-            "seed": args.seed, "backend": args.backend, "split": "test", "workers": args.workers,
+            "seed": args.seed, "backend": args.backend, "precision": args.precision, "split": "test",
+            "workers": args.workers,
             "instruction": args.instruction, "task": args.task,
             "command": "tenet-eval " + " ".join(shlex.quote(a) for a in args.argv),
         },
@@ -162,6 +174,7 @@ class Job:
     backend: str
     checkpoint: str
     suite: str
+    precision: str = "f32"
 
 
 @lru_cache(maxsize=2)
@@ -181,12 +194,13 @@ def run_job(job: Job) -> dict:
     thetas = ckpt.instantiate(job.embeddings)
     n = len(job.texts)
     torch_policies = [TorchPolicy(ckpt.spec, th, ckpt.obs_mean, ckpt.obs_std) for th in thetas]
-    max_delta = {"value": 0.0}
+    max_delta = {"torch": 0.0, "reference": 0.0}
     if job.backend == "c":
         # The only place tenet/ reaches into the exporter: the C backend is the exporter's product.
         from tenet.codegen.cpolicy import make_c_policy
 
-        c_policies = [make_c_policy(ckpt, emb, sentence=text) for emb, text in zip(job.embeddings, job.texts)]
+        c_policies = [make_c_policy(ckpt, emb, sentence=text, precision=job.precision)
+                      for emb, text in zip(job.embeddings, job.texts)]
         policies = [_compared(c_policies[e % n], torch_policies[e % n].act, max_delta) for e in range(job.episodes)]
     else:
         policies = [torch_policies[e % n].act for e in range(job.episodes)]
@@ -197,7 +211,8 @@ def run_job(job: Job) -> dict:
         "mean_return": float(np.mean([r["return"] for r in episodes])),
     }
     if job.backend == "c":
-        detail["max_abs_action_delta_c_vs_torch"] = max_delta["value"]
+        detail["max_abs_action_delta_c_vs_torch"] = max_delta["torch"]
+        detail["max_abs_action_delta_c_vs_reference"] = max_delta["reference"]
     return detail
 
 
@@ -218,12 +233,15 @@ def _init_worker(threads: int) -> None:
     limit_threads(threads)
 
 
-def _compared(c_policy: Policy, torch_policy: Policy, max_delta: dict) -> Policy:
-    """The C policy acts; PyTorch is evaluated on the same observation and the gap recorded."""
+def _compared(c_policy, torch_policy: Policy, max_delta: dict) -> Policy:
+    """The C policy acts; PyTorch and the reference of the C arithmetic (float64 numpy for f32,
+    the bit-exact numpy int8 kernel for int8) see the same observation and the gaps are recorded."""
 
     def act(obs: np.ndarray) -> np.ndarray:
         action = c_policy(obs)
-        max_delta["value"] = max(max_delta["value"], float(np.max(np.abs(torch_policy(obs) - action))))
+        max_delta["torch"] = max(max_delta["torch"], float(np.max(np.abs(torch_policy(obs) - action))))
+        ref = np.asarray(c_policy.reference(obs), dtype=np.float64)
+        max_delta["reference"] = max(max_delta["reference"], float(np.max(np.abs(ref - action))))
         return action
 
     return act

@@ -123,3 +123,21 @@ def test_parallel_evaluation_gives_the_same_numbers(tiny_ckpt, tmp_path):
     assert run(eval_main, [*base, "--workers", "2", "--json", str(two)]) == 0
     a, b = json.loads(one.read_text()), json.loads(two.read_text())
     assert a["levels"]["L0"]["detail"] == b["levels"]["L0"]["detail"]
+
+
+@pytest.mark.parametrize("precision,torch_tol,ref_tol", [("f32", 1e-5, 1e-6), ("int8", 0.1, 0.0)])
+def test_c_backend_drives_the_env_and_matches(tiny_ckpt, tmp_path, precision, torch_tol, ref_tol):
+    out = tmp_path / f"c-{precision}.json"
+    argv = ["--checkpoint", str(tiny_ckpt), "--tasks", "reach-v3", "--episodes", "1", "--backend", "c",
+            "--precision", precision, "--json", str(out)]
+    assert run(eval_main, argv) == 0
+    result = json.loads(out.read_text())
+    assert result["settings"]["backend"] == "c" and result["settings"]["precision"] == precision
+    assert result["max_abs_action_delta_c_vs_torch"] <= torch_tol
+    assert result["max_abs_action_delta_c_vs_reference"] <= ref_tol
+    assert result["levels"]["L0"]["detail"]["reach-v3"]["mean_steps"] > 0
+
+
+def test_int8_needs_the_c_backend(tiny_ckpt, capsys):
+    assert run(eval_main, ["--checkpoint", str(tiny_ckpt), "--precision", "int8"]) == 2
+    assert "needs --backend c" in capsys.readouterr().err
