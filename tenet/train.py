@@ -116,6 +116,8 @@ def observation_normaliser(obs: np.ndarray, floor: float = 1e-2) -> tuple[np.nda
 
 
 def lr_at(step: int, total: int, peak: float, warmup: int = 500) -> float:
+    """Linear warm-up (500 steps, or a tenth of a short run), then cosine decay to 1% of the peak."""
+    warmup = min(warmup, max(1, total // 10))
     if step < warmup:
         return peak * (step + 1) / warmup
     progress = (step - warmup) / max(1, total - warmup)

@@ -26,7 +26,7 @@ def run(main, argv: list[str]) -> int:
 @pytest.fixture(scope="module")
 def tiny_ckpt(tmp_path_factory):
     out = tmp_path_factory.mktemp("train") / "tiny.safetensors"
-    assert run(train_main, [*TINY, "--steps", "120", "--out", str(out)]) == 0
+    assert run(train_main, [*TINY, "--steps", "80", "--out", str(out)]) == 0
     return out
 
 
@@ -39,7 +39,7 @@ def test_short_training_lowers_the_loss(tiny_ckpt):
     with safe_open(str(tiny_ckpt), framework="np") as f:
         config = json.loads(f.metadata()["tenet_config"])
     history = config["metrics"]["history"]
-    assert history[0]["step"] == 0 and history[-1]["step"] == 119
+    assert history[0]["step"] == 0 and history[-1]["step"] == 79
     assert history[-1]["loss/mse"] < 0.5 * history[0]["loss/mse"]
     assert config["suite"] == "mt10" and config["encoder"] == "minilm"
     assert config["command"].startswith("tenet-train ")
@@ -48,7 +48,7 @@ def test_short_training_lowers_the_loss(tiny_ckpt):
 
 def test_training_is_deterministic_for_a_seed(tiny_ckpt, tmp_path):
     again = tmp_path / "again.safetensors"
-    assert run(train_main, [*TINY, "--steps", "120", "--out", str(again)]) == 0
+    assert run(train_main, [*TINY, "--steps", "80", "--out", str(again)]) == 0
     a, b = tensors(tiny_ckpt), tensors(again)
     assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
 
