@@ -40,6 +40,7 @@ from tenet.errors import TenetError
 CALIBRATION_EPISODES = 4  # expert episodes of the instructed task (reach-v3: ~170 states)
 CALIBRATION_SEED = 0
 ROW_ALIGN = 4  # weight rows padded to a multiple of 4 inputs (one 32-bit word per SMLAD pair)
+HOST_XS = 1024  # TENET_S8_XS in runtime_c/tenet_s8.h: int16 input copy of the 64-bit host loop
 QMAX = 127
 INT32_MAX = 2**31 - 1
 ROUNDING_RULE = ("requantise: y = acc <= 0 ? 0 : min(127, (acc * mult + 2^(shift-1)) >> shift), "
@@ -399,6 +400,7 @@ def int8_context(qs: list[QuantizedPolicy], ctx: dict) -> dict:
         scratch_words=max_row // 2,
         stack_bytes=int8_stack,
         stack_dsp_bytes=int8_stack + 4 * (max_row // 2),
+        host_stack_bytes=2 * HOST_XS,
         rounding_rule=ROUNDING_RULE,
         calibration_episodes=CALIBRATION_EPISODES,
         calibration_seed=CALIBRATION_SEED,

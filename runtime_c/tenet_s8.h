@@ -32,7 +32,14 @@
  *   TENET_S8_EMULATE_DSP: the same DSP loop with portable C emulations of SXTB16/SMLAD
  *       (the host test of the DSP loop);
  *   TENET_S8_NO_DSP: force the portable loop even where the DSP extension exists;
- *   otherwise: the portable loop (compilers vectorise it on hosts).
+ *   otherwise, on 64-bit hosts (UINTPTR_MAX > 2^32 - 1; TENET_S8_FORCE_WIDE / TENET_S8_NO_WIDE
+ *       override): the host loop, the same rows as dot products in the forms compilers turn
+ *       into SIMD multiply-adds -- int16 input x int8 weight (vpmaddwd / vpdpwssd), and on x86
+ *       with VNNI (__AVX512VNNI__ / __AVXVNNI__) unsigned-byte input x int8 weight (vpdpbusd)
+ *       for inputs that are all >= 0; stack: 2 KB of int16 input copy;
+ *   otherwise (MCUs without DSP): the portable loop, tenet_dot_s8_ref per output.
+ *   Every path sums the same exact integer products, so every path gives the same bits; the
+ *   weight layout is the same for all of them.
  */
 #ifndef TENET_S8_H
 #define TENET_S8_H
@@ -54,6 +61,11 @@
 #define TENET_S8_DSP 2 /* the DSP loop on emulated instructions (host test) */
 #else
 #define TENET_S8_DSP 0 /* portable loop */
+#endif
+#if !TENET_S8_DSP && !defined(TENET_S8_NO_WIDE) && (defined(TENET_S8_FORCE_WIDE) || UINTPTR_MAX > 0xffffffffu)
+#define TENET_S8_WIDE 1 /* 64-bit hosts: the int16 dot-product loop (below) */
+#else
+#define TENET_S8_WIDE 0
 #endif
 
 /* C99 compile-time checks: binary32 floats, two's-complement fixed-width integers. */
@@ -92,11 +104,19 @@ static inline void tenet_quantize_input_s8(const float *TENET_S8_RESTRICT obs,
 /* The requantisation rule (see above): acc -> int8 in [0, 127]. shift in [1, 62]. */
 static inline int8_t tenet_requant_relu_s8(int32_t acc, int32_t mult, uint32_t shift)
 {
+#if TENET_S8_WIDE
+    /* hosts: no branch (about half the signs are unpredictable); acc <= 0 becomes 0, and
+     * (0 * mult + 2^(shift-1)) >> shift = 0 is the ReLU */
+    const int64_t pos = acc > 0 ? (int64_t)acc : 0;
+    const int64_t v = (pos * (int64_t)mult + ((int64_t)1 << (shift - 1u))) >> shift;
+#else
+    /* MCUs: skip the 64-bit product for the outputs the ReLU zeroes */
     int64_t v;
     if (acc <= 0) {
         return 0;
     }
     v = ((int64_t)acc * (int64_t)mult + ((int64_t)1 << (shift - 1u))) >> shift;
+#endif
     return (int8_t)(v > 127 ? 127 : v);
 }
 
@@ -200,6 +220,81 @@ static inline int32_t tenet_dot_s8_dsp(const uint32_t *TENET_S8_RESTRICT xw, con
 }
 #endif
 
+#if TENET_S8_WIDE
+/* Host loop. gcc maps an int8 x int8 dot product to per-product widening (vpmovsxbw, vpmullw,
+ * vpmovsxwd), but an int16 x int8 one to vpmaddwd (AVX2) / vpdpwssd (AVX-VNNI), 16 to 32
+ * multiply-accumulates per instruction. So the layer's input is widened once to int16 (xs,
+ * TENET_S8_XS entries on the stack) and every row is a dot product with it. xs is zero-padded
+ * to `span`, a multiple of 16 (one vector of int16), and the dot products of all outputs but
+ * the last few run over `span` entries: the extra weights they read are the first ones of the
+ * next row and meet zeros, so the sums are exact and the loop has no scalar tail (the 39-input
+ * layer would otherwise spend more time in its 8-entry tail than in its vector body). */
+#define TENET_S8_XS 1024
+
+/* xs[i] = x[i] for i < row, 0 for row <= i < span. */
+static inline void tenet_s8_widen(const int8_t *TENET_S8_RESTRICT x, size_t row, size_t span,
+                                  int16_t *TENET_S8_RESTRICT xs)
+{
+    size_t i;
+    for (i = 0; i < row; ++i) {
+        xs[i] = x[i];
+    }
+    for (; i < span; ++i) {
+        xs[i] = 0;
+    }
+}
+
+/* b + sum_{i < n} xs[i] * w[i], i ascending, int32 (tenet_dot_s8_ref with an int16 input). */
+static inline int32_t tenet_dot_s8_wide(const int16_t *TENET_S8_RESTRICT xs, const int8_t *TENET_S8_RESTRICT w,
+                                        size_t n, int32_t b)
+{
+    int32_t acc = b;
+    size_t i;
+    for (i = 0; i < n; ++i) {
+        acc += (int32_t)xs[i] * (int32_t)w[i];
+    }
+    return acc;
+}
+
+#if defined(__AVX512VNNI__) || defined(__AVXVNNI__)
+/* x86 with VNNI: an unsigned-byte x signed-byte dot product is one vpdpbusd per 32 to 64
+ * products, no widening at all; used for layers whose inputs are all >= 0 (every layer after
+ * a ReLU), where reading the int8 input as unsigned bytes gives the same values. */
+#define TENET_S8_VNNI 1
+static inline int32_t tenet_dot_s8_u8(const unsigned char *TENET_S8_RESTRICT xu, const int8_t *TENET_S8_RESTRICT w,
+                                      size_t n, int32_t b)
+{
+    int32_t acc = b;
+    size_t i;
+    for (i = 0; i < n; ++i) {
+        acc += (int32_t)xu[i] * (int32_t)w[i];
+    }
+    return acc;
+}
+
+/* 1 if every x[i] >= 0. */
+static inline int tenet_s8_nonneg(const int8_t *TENET_S8_RESTRICT x, size_t n)
+{
+    int neg = 0;
+    size_t i;
+    for (i = 0; i < n; ++i) {
+        neg |= x[i] < 0;
+    }
+    return !neg;
+}
+#else
+#define TENET_S8_VNNI 0
+#endif
+
+/* How many leading outputs o may read `span` weights from w + o * row without leaving the
+ * (n_out, row) array: those with o * row + span <= n_out * row. */
+static inline size_t tenet_s8_span_outputs(size_t row, size_t span, size_t n_out)
+{
+    const size_t extra = (span - row + row - 1u) / row; /* rows the read-ahead reaches into */
+    return n_out > extra ? n_out - extra : 0u;
+}
+#endif
+
 /* Hidden dense layer: y[o] = requant_relu(b[o] + sum_i x[i] * w[o*row + i], mult[o], shift[o]).
  * x has `row` entries (row % 4 == 0, the ones past n_in are multiplied by zero weights but
  * must be initialised); w row-major (n_out, row). scratch: row/2 words, used by the DSP path only
@@ -220,6 +315,32 @@ static inline void tenet_dense_relu_s8(const int8_t *TENET_S8_RESTRICT x, size_t
     }
 #else
     (void)scratch;
+#if TENET_S8_WIDE
+    {
+        int16_t xs[TENET_S8_XS];
+        const size_t span = (row + 15u) / 16u * 16u;
+#if TENET_S8_VNNI
+        if (tenet_s8_nonneg(x, row)) {
+            const unsigned char *TENET_S8_RESTRICT xu = (const unsigned char *)x;
+            for (o = 0; o < n_out; ++o) {
+                y[o] = tenet_requant_relu_s8(tenet_dot_s8_u8(xu, w + o * row, row, b[o]), mult[o], shift[o]);
+            }
+            return;
+        }
+#endif
+        if (span <= TENET_S8_XS) {
+            const size_t n_span = tenet_s8_span_outputs(row, span, n_out);
+            tenet_s8_widen(x, row, span, xs);
+            for (o = 0; o < n_span; ++o) {
+                y[o] = tenet_requant_relu_s8(tenet_dot_s8_wide(xs, w + o * row, span, b[o]), mult[o], shift[o]);
+            }
+            for (; o < n_out; ++o) {
+                y[o] = tenet_requant_relu_s8(tenet_dot_s8_wide(xs, w + o * row, row, b[o]), mult[o], shift[o]);
+            }
+            return;
+        }
+    }
+#endif
     for (o = 0; o < n_out; ++o) {
         y[o] = tenet_requant_relu_s8(tenet_dot_s8_ref(x, w + o * row, row, b[o]), mult[o], shift[o]);
     }

@@ -14,10 +14,23 @@
 
 #include "tenet_s8.h"
 
-#define MAX_ROW 256
+#define MAX_ROW 1104 /* > TENET_S8_XS: the host loop's fallback is checked too */
 #define MAX_OUT 256
 
 static int failures = 0;
+
+static const char *path_name(void)
+{
+#if TENET_S8_DSP
+    return TENET_S8_DSP == 1 ? "dsp" : "dsp-emulated";
+#elif TENET_S8_WIDE && TENET_S8_VNNI
+    return "host int16 + vnni";
+#elif TENET_S8_WIDE
+    return "host int16";
+#else
+    return "portable";
+#endif
+}
 
 static uint32_t next_u32(uint32_t *s)
 {
@@ -56,7 +69,9 @@ static int spec_requant(long long acc, long long mult, unsigned shift)
     return v > 127 ? 127 : (int)v;
 }
 
-static void check_dense(size_t n_in, size_t n_out, uint32_t seed, int extreme)
+/* mode 0: random inputs in [-127, 127]; 1: extreme alternating +-127; 2: inputs in [0, 127] as
+ * after a ReLU (the VNNI unsigned-byte loop on x86 hosts built for it). */
+static void check_dense(size_t n_in, size_t n_out, uint32_t seed, int mode)
 {
     static int8_t x[MAX_ROW], w[MAX_OUT * MAX_ROW], y[MAX_OUT];
     static int32_t b[MAX_OUT], mult[MAX_OUT];
@@ -66,7 +81,8 @@ static void check_dense(size_t n_in, size_t n_out, uint32_t seed, int extreme)
     const size_t row = (n_in + 3u) / 4u * 4u;
     size_t i, o;
     int before = failures;
-    for (i = 0; i < row; ++i) x[i] = (int8_t)(i < n_in ? (extreme ? (i % 2 ? 127 : -127) : irange(&seed, -127, 127)) : 0);
+    const int extreme = mode == 1;
+    for (i = 0; i < row; ++i) x[i] = (int8_t)(i < n_in ? (extreme ? (i % 2 ? 127 : -127) : irange(&seed, mode == 2 ? 0 : -127, 127)) : 0);
     for (o = 0; o < n_out; ++o) {
         for (i = 0; i < row; ++i) {
             w[o * row + i] = (int8_t)(i < n_in ? (extreme ? (i % 2 ? 127 : -127) * (o % 2 ? 1 : -1) : irange(&seed, -127, 127)) : 0);
@@ -91,8 +107,8 @@ static void check_dense(size_t n_in, size_t n_out, uint32_t seed, int extreme)
         v = v > 1.0f ? 1.0f : (v < -1.0f ? -1.0f : v);
         if (memcmp(&v, &act[o], sizeof v) != 0) fail_int("dense_out_s8 vs ref (float bits)", o, (long long)(act[o] * 1e6f), (long long)(v * 1e6f));
     }
-    printf("%s dense %zux%zu%s (path %d)\n", failures == before ? "ok  " : "FAIL", n_in, n_out,
-           extreme ? " extreme" : "", TENET_S8_DSP);
+    printf("%s dense %zux%zu%s (path %s)\n", failures == before ? "ok  " : "FAIL", n_in, n_out,
+           extreme ? " extreme" : (mode == 2 ? " non-negative" : ""), path_name());
 }
 
 static void check_requant(void)
@@ -207,6 +223,13 @@ int main(int argc, char **argv)
     check_dense(12, 3, 6u, 0);
     check_dense(256, 8, 7u, 1);
     check_dense(39, 5, 8u, 1);
+    check_dense(4, 7, 9u, 0);      /* row 4 < 16: the host loop's read-ahead reaches 3 rows on */
+    check_dense(40, 9, 10u, 0);
+    check_dense(39, 256, 11u, 2);  /* ReLU-like inputs */
+    check_dense(256, 128, 12u, 2);
+    check_dense(12, 3, 13u, 2);
+    check_dense(1100, 3, 14u, 0);  /* longer than the host loop's int16 copy: plain loop */
+    check_dense(1100, 3, 15u, 2);
     check_requant();
     check_input();
 #if TENET_S8_DSP
@@ -216,6 +239,6 @@ int main(int argc, char **argv)
         printf("%d mismatches\n", failures);
         return 1;
     }
-    printf("~~~TENET KERNEL TESTS PASSED~~~ (int8, path %d)\n", TENET_S8_DSP);
+    printf("~~~TENET KERNEL TESTS PASSED~~~ (int8, path %s)\n", path_name());
     return 0;
 }
