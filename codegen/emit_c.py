@@ -77,19 +77,24 @@ def c_float(value: float) -> str:
     return text + "f"
 
 
-def c_array(values: np.ndarray, row: int | None = None, row_label: str = "in") -> str:
-    """Comma-separated literals, VALUES_PER_LINE per line, with a `/* in i */` mark per input row."""
-    flat = np.asarray(values, dtype=np.float32).reshape(-1)
-    row = row or len(flat)
+def c_literals(values: list[str], row: int | None = None, row_label: str = "in", per_line: int = VALUES_PER_LINE) -> str:
+    """Lay out C literals: `per_line` per line, a `/* <row_label> i */` mark before each row."""
+    row = row or len(values)
     lines: list[str] = []
-    for start in range(0, len(flat), row):
-        chunk = flat[start : start + row]
-        if row < len(flat):
+    for start in range(0, len(values), row):
+        chunk = values[start : start + row]
+        if row < len(values):
             lines.append(f"    /* {row_label} {start // row} */")
-        for k in range(0, len(chunk), VALUES_PER_LINE):
-            lines.append("    " + ", ".join(c_float(v) for v in chunk[k : k + VALUES_PER_LINE]) + ",")
+        for k in range(0, len(chunk), per_line):
+            lines.append("    " + ", ".join(chunk[k : k + per_line]) + ",")
     lines[-1] = lines[-1].rstrip(",")
     return "\n".join(lines)
+
+
+def c_array(values: np.ndarray, row: int | None = None, row_label: str = "in") -> str:
+    """float32 literals (exact), VALUES_PER_LINE per line, with a `/* in i */` mark per input row."""
+    flat = np.asarray(values, dtype=np.float32).reshape(-1)
+    return c_literals([c_float(v) for v in flat], row, row_label)
 
 
 def comment_text(text: str) -> str:

@@ -315,17 +315,10 @@ INT8_PER_LINE = 16
 def c_int_array(values: np.ndarray, row: int | None = None, row_label: str = "out", per_line: int = INT8_PER_LINE,
                 suffix: str = "") -> str:
     """Integer literals, `per_line` per line, with a `/* out o */` mark per row."""
+    from tenet.codegen.emit_c import c_literals
+
     flat = np.asarray(values).reshape(-1).astype(np.int64)
-    row = row or len(flat)
-    lines: list[str] = []
-    for start in range(0, len(flat), row):
-        chunk = flat[start : start + row]
-        if row < len(flat):
-            lines.append(f"    /* {row_label} {start // row} */")
-        for k in range(0, len(chunk), per_line):
-            lines.append("    " + ", ".join(_c_int(int(v), suffix) for v in chunk[k : k + per_line]) + ",")
-    lines[-1] = lines[-1].rstrip(",")
-    return "\n".join(lines)
+    return c_literals([_c_int(int(v), suffix) for v in flat], row, row_label, per_line)
 
 
 def _c_int(v: int, suffix: str) -> str:
