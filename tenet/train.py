@@ -58,6 +58,10 @@ class TrainArgs:
     """hidden sizes of the generated MLP: 39-256-128-4 = 43,652 parameters on Meta-World"""
     cond_dim: int = 64
     """width of the projected text embedding g(z) (the head is cond_dim x params)"""
+    beta_nll: float = 0.0
+    """beta-NLL weight (Seitzer et al. 2022): each term times stop-grad(sigma^(2 beta)); 0 = plain
+    Gaussian NLL. A learned sigma lets hard tasks inflate it and fade from the gradient; beta > 0
+    counters that (MT50 run of Dec 2026: hammer-v3 stayed at MSE 0.19 with plain NLL)."""
     text_noise: float = 0.0
     """std of Gaussian noise added to the unit text embedding during training (paraphrase robustness)"""
     eval_every: int = 5000
@@ -212,6 +216,8 @@ def train(args: TrainArgs, command: str) -> Path:
         mean = batched_forward(spec, theta, x)  # (T, B, act_dim)
         inv_var = torch.exp(-2.0 * log_std).unsqueeze(1)  # (T, 1, act_dim)
         nll = 0.5 * (y - mean).pow(2) * inv_var + log_std.unsqueeze(1) + 0.5 * math.log(2 * math.pi)
+        if args.beta_nll > 0:
+            nll = nll * torch.exp(2.0 * args.beta_nll * log_std).detach().unsqueeze(1)
         loss = nll.mean()
         optim.zero_grad(set_to_none=True)
         loss.backward()

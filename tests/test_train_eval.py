@@ -141,3 +141,13 @@ def test_c_backend_drives_the_env_and_matches(tiny_ckpt, tmp_path, precision, to
 def test_int8_needs_the_c_backend(tiny_ckpt, capsys):
     assert run(eval_main, ["--checkpoint", str(tiny_ckpt), "--precision", "int8"]) == 2
     assert "needs --backend c" in capsys.readouterr().err
+
+
+def test_beta_nll_changes_the_weighting_but_still_learns(tiny_ckpt, tmp_path):
+    out = tmp_path / "beta.safetensors"
+    assert run(train_main, [*TINY, "--steps", "80", "--beta-nll", "0.5", "--out", str(out)]) == 0
+    with safe_open(str(out), framework="np") as f:
+        history = json.loads(f.metadata()["tenet_config"])["metrics"]["history"]
+    assert history[-1]["loss/mse"] < 0.5 * history[0]["loss/mse"]
+    plain = tensors(tiny_ckpt)  # same seed and data, plain NLL
+    assert not np.array_equal(plain["model.head.weight"], tensors(out)["model.head.weight"])
