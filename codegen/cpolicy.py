@@ -226,9 +226,9 @@ def make_c_policy(ckpt, embedding: np.ndarray, sentence: str = "(embedding)", pr
 
     The callable maps a raw observation (obs_dim,) to a float32 action (act_dim,). Its attribute
     `.torch_policy` is the matching (float) tenet.policy.TorchPolicy and `.reference` the
-    reference of the compiled arithmetic (obs -> act): the float64 numpy reference for f32, the
-    bit-exact int8 numpy reference (quantize.QuantizedPolicy) for int8, whose `.quantized` it also
-    is. int8 calibrates on the instructed task's expert states unless `calibration` is given.
+    bit-exact numpy reference of the compiled arithmetic (obs -> act): emulate_f32.exact_f32_act
+    for f32 (whose float64 counterpart is `.reference_f64`), quantize.QuantizedPolicy.act for int8,
+    whose `.quantized` it also is. int8 calibrates on the instructed task's expert states unless `calibration` is given.
     """
     from tenet.codegen.instantiate import instantiate
 
@@ -241,8 +241,11 @@ def make_c_policy(ckpt, embedding: np.ndarray, sentence: str = "(embedding)", pr
         cpol.quantized = q  # type: ignore[attr-defined]
         cpol.reference = q.act  # type: ignore[attr-defined]
     elif precision == "f32":
+        from tenet.codegen.emulate_f32 import exact_f32_act
+
         cpol = compile_policy(policy)
-        cpol.reference = policy.reference_act  # type: ignore[attr-defined]
+        cpol.reference = lambda obs: exact_f32_act(policy, obs)  # type: ignore[attr-defined]
+        cpol.reference_f64 = policy.reference_act  # type: ignore[attr-defined]
     else:
         raise TenetError(f"unknown precision {precision!r} (choose f32 or int8)")
     cpol.concrete = policy  # type: ignore[attr-defined]
