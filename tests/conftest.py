@@ -21,3 +21,14 @@ def random_ckpt(tmp_path_factory):
     from tenet.checkpoint import random_checkpoint
 
     return random_checkpoint(tmp_path_factory.mktemp("ckpt") / "random.safetensors")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """Under CI every toolchain and the shipped checkpoint are there: a skip would hide a check."""
+    outcome = yield
+    report = outcome.get_result()
+    if os.environ.get("CI") == "true" and report.skipped and not hasattr(report, "wasxfail"):
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+        report.outcome = "failed"
+        report.longrepr = f"skipped under CI, where .ci/run installs everything: {reason}"
