@@ -23,6 +23,14 @@ def random_ckpt(tmp_path_factory):
     return random_checkpoint(tmp_path_factory.mktemp("ckpt") / "random.safetensors")
 
 
+@pytest.fixture(scope="session")
+def ckpt(random_ckpt):
+    """That checkpoint, loaded (read-only by the tests that share it)."""
+    from tenet.codegen.instantiate import load
+
+    return load(random_ckpt)
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_makereport(item, call):
     """Under CI every toolchain and the shipped checkpoint are there: a skip would hide a check."""

@@ -15,23 +15,12 @@ import numpy as np
 import pytest
 
 from tenet.codegen import cpolicy, emit_c, quantize
-from tenet.codegen.instantiate import instantiate, load
+from tenet.codegen.instantiate import instantiate
 from tenet.errors import TenetError
+from _helpers import unit
 
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-ffp-contract=off"]
 SENTENCES = ["open the drawer", "close the drawer", 'press the "red" button?? \\ now', "öffne die Tür"]
-
-
-def unit(seed: int, dim: int = 384) -> np.ndarray:
-    z = np.random.default_rng(seed).normal(size=dim).astype(np.float32)
-    return z / np.linalg.norm(z)
-
-
-@pytest.fixture(scope="module")
-def ckpt(tmp_path_factory):
-    from tenet.checkpoint import random_checkpoint
-
-    return load(random_checkpoint(tmp_path_factory.mktemp("ckpt") / "random.safetensors", suite="mt10"))
 
 
 @pytest.fixture(scope="module")

@@ -15,25 +15,13 @@ import numpy as np
 import pytest
 
 from tenet.codegen import emit_c
-from tenet.codegen.instantiate import instantiate, load
+from tenet.codegen.instantiate import instantiate
+from _helpers import unit
 
 STRICT_C = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-ffp-contract=off"]
 STRICT_CXX = ["-std=c++11", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-ffp-contract=off"]
 LIBM = {"sin", "cos", "tanh", "tanhf", "exp", "expf", "log", "logf", "sqrt", "sqrtf", "pow", "powf", "fabs", "fabsf"}
 HEAP = {"malloc", "calloc", "realloc", "free", "aligned_alloc", "posix_memalign"}
-
-
-@pytest.fixture(scope="module")
-def ckpt(tmp_path_factory):
-    from tenet.checkpoint import random_checkpoint
-
-    path = random_checkpoint(tmp_path_factory.mktemp("ckpt") / "random.safetensors", suite="mt10")
-    return load(path)
-
-
-def unit(seed: int, dim: int = 384) -> np.ndarray:
-    z = np.random.default_rng(seed).normal(size=dim).astype(np.float32)
-    return z / np.linalg.norm(z)
 
 
 @pytest.fixture(scope="module")

@@ -19,22 +19,11 @@ import numpy as np
 import pytest
 
 from tenet.codegen import cpolicy, emit_c, quantize
-from tenet.codegen.instantiate import Nearest, instantiate, load
+from tenet.codegen.instantiate import Nearest, instantiate
+from _helpers import unit
 
 ROOT = Path(__file__).resolve().parents[1]
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-ffp-contract=off"]
-
-
-def unit(seed: int, dim: int = 384) -> np.ndarray:
-    z = np.random.default_rng(seed).normal(size=dim).astype(np.float32)
-    return z / np.linalg.norm(z)
-
-
-@pytest.fixture(scope="module")
-def ckpt(tmp_path_factory):
-    from tenet.checkpoint import random_checkpoint
-
-    return load(random_checkpoint(tmp_path_factory.mktemp("ckpt") / "random.safetensors", suite="mt10"))
 
 
 @pytest.fixture(scope="module")

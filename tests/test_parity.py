@@ -15,22 +15,11 @@ import torch
 
 from tenet.codegen.cpolicy import compile_policy, make_c_policy
 from tenet.codegen.instantiate import instantiate, load
+from _helpers import unit
 
 TOL_TORCH = 1e-5
 TOL_REF = 1e-6
 TOL_TRAINED = 1e-4
-
-
-@pytest.fixture(scope="module")
-def ckpt(tmp_path_factory):
-    from tenet.checkpoint import random_checkpoint
-
-    return load(random_checkpoint(tmp_path_factory.mktemp("ckpt") / "random.safetensors", suite="mt10"))
-
-
-def unit(seed: int, dim: int = 384) -> np.ndarray:
-    z = np.random.default_rng(seed).normal(size=dim).astype(np.float32)
-    return z / np.linalg.norm(z)
 
 
 @pytest.fixture(scope="module")
