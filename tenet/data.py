@@ -111,7 +111,7 @@ def dataset_id(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed
     """The Minari id, e.g. "tenet/mt10-e40-dart0p00-s0-v0"."""
     s = _suite(suite)
     chosen = _resolve_tasks(s, tasks)
-    return f"{NAMESPACE}/{dataset_name(s.name, episodes_per_task, dart_sigma, seed, chosen, list(s.train_tasks))}-v0"
+    return f"{NAMESPACE}/{dataset_name(s.name, episodes_per_task, dart_sigma, seed, chosen, list(s.train_tasks))}-v{s.dataset_version}"
 
 
 def _check_args(episodes_per_task: int, dart_sigma: float) -> None:
@@ -129,11 +129,16 @@ def task_rng(seed: int, task: str) -> np.random.Generator:
 
 
 def run_episode(env, expert, rng: np.random.Generator | None, dart_sigma: float, max_steps: int,
-                reset_seed: int | None = None) -> dict[str, np.ndarray]:
-    """One expert episode until first success or max_steps; arrays in the Minari layout above."""
+                reset_seed: int | None = None, post_success_steps: int = 0) -> dict[str, np.ndarray]:
+    """One expert episode until `post_success_steps` after the first success, or max_steps.
+
+    The steps after the first success show the policy what to do right at the goal (evaluation
+    stops at the first success, but a policy that arrives slightly off needs those states).
+    Arrays in the Minari layout above."""
     obs, _ = env.reset(seed=reset_seed)
     observations, labels, actions, rewards, successes = [obs], [], [], [], [0.0]
     terminated = truncated = False
+    first_success: int | None = None
     while True:
         label = expert.act(obs, env)  # clean, clipped
         labels.append(label)
@@ -147,7 +152,10 @@ def run_episode(env, expert, rng: np.random.Generator | None, dart_sigma: float,
         executed = executed.astype(np.float32)
         obs, reward, env_terminated, truncated, info = env.step(executed)
         success = float(info.get("success", 0.0))  # locomotion has returns, no success
-        terminated = bool(env_terminated) or success > 0.0  # a fallen ant ends its episode too
+        if success > 0.0 and first_success is None:
+            first_success = len(actions)
+        done_after_success = first_success is not None and len(actions) - first_success >= post_success_steps
+        terminated = bool(env_terminated) or done_after_success  # a fallen ant ends its episode too
         truncated = bool(truncated) and not terminated
         observations.append(obs)
         actions.append(executed)
@@ -197,7 +205,8 @@ def collect_task(suite_name: str, task: str, episodes: int, dart_sigma: float, s
         v = k % n_var
         if v != env.variation:
             env.set_variation(v)
-        ep = run_episode(env, expert, rng, dart_sigma, suite.max_steps, reset_seed=int(seed) * 100003 + k)
+        ep = run_episode(env, expert, rng, dart_sigma, suite.max_steps, reset_seed=int(seed) * 100003 + k,
+                         post_success_steps=suite.post_success_steps)
         eps.append(ep)
         variations.append(v)
         if on_episode is not None:
@@ -255,8 +264,7 @@ def collect(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: i
     minari = _use_local_minari()
     if _dataset_path(did).exists():
         return did
-    name = did.split("/", 1)[1][: -len("-v0")]
-    shard_dir = cache_dir() / "demos" / name
+    shard_dir = cache_dir() / "demos" / did.split("/", 1)[1]  # versioned, like the dataset
     missing = [t for t in chosen if not (shard_dir / f"{t}.npz").exists()]
     if missing:
         _collect_shards(s.name, missing, episodes_per_task, float(dart_sigma), int(seed), shard_dir,

@@ -30,9 +30,9 @@ def _minari_episodes(did):
 def test_one_expert_episode_round_trips_through_minari(cache, suite, task):
     s = get_suite(suite)
     did = data.collect(s, 1, 0.0, 0, tasks=[task], progress=False)
-    assert did.startswith(f"tenet/{suite}-e1-dart0p00-s0-t") and did.endswith("-v0")
+    assert did.startswith(f"tenet/{suite}-e1-dart0p00-s0-t") and did.endswith(f"-v{s.dataset_version}")
     assert (cache / "minari" / did / "data" / "main_data.hdf5").is_file()
-    shard = data._shard_episodes(cache / "demos" / did[6:-3] / f"{task}.npz")[0]
+    shard = data._shard_episodes(cache / "demos" / did[6:] / f"{task}.npz")[0]
     (ep,) = _minari_episodes(did)
     np.testing.assert_array_equal(ep.observations, shard["obs"])  # float64, bit-identical
     np.testing.assert_array_equal(ep.actions, shard["action"])
@@ -42,8 +42,10 @@ def test_one_expert_episode_round_trips_through_minari(cache, suite, task):
     assert set(ep.infos["task_index"]) == {s.task_index(task)} and set(ep.infos["variation"]) == {0}
     T = len(ep.actions)
     assert ep.observations.shape == (T + 1, 39) and ep.infos["label_action"].shape == (T + 1, 4)
-    # the expert succeeds and the demo stops at its first success
-    assert ep.infos["success"][-1] == 1.0 and ep.infos["success"][:-1].max() == 0.0
+    # the expert succeeds and the demo goes on for the suite's post-success steps, then stops
+    first = int(np.argmax(ep.infos["success"] > 0))
+    assert ep.infos["success"][first] == 1.0 and first > 0
+    assert T - first == s.post_success_steps
     assert ep.terminations[-1] and not ep.terminations[:-1].any() and not ep.truncations.any()
     if suite == "ml1-pick-place":
         assert np.all(ep.observations[:, 36:39] == 0.0)
@@ -88,7 +90,7 @@ def test_resume_reuse_and_worker_count_independence(cache):
     tasks = ["reach-v3", "drawer-close-v3"]
     did = data.collect(s, 2, 0.1, 3, tasks=tasks, progress=False)
     first = data.read_dataset(did, s, only_success=False)
-    shard_dir = cache / "demos" / did[6:-3]
+    shard_dir = cache / "demos" / did[6:]
     kept = shard_dir / "reach-v3.npz"
     mtime = kept.stat().st_mtime_ns
 
@@ -118,10 +120,10 @@ def test_resume_reuse_and_worker_count_independence(cache):
 
 
 def test_dataset_ids_encode_the_setting(cache):
-    assert data.dataset_id("mt10", 40, 0.0, 0) == "tenet/mt10-e40-dart0p00-s0-v0"
+    assert data.dataset_id("mt10", 40, 0.0, 0) == "tenet/mt10-e40-dart0p00-s0-v1"
     assert data.dataset_id("mt10", 40, 0.0, 0, tasks=list(get_suite("mt10").task_names)) \
-        == "tenet/mt10-e40-dart0p00-s0-v0"
-    assert data.dataset_id("ml1-pick-place", 5, 0.25, 2) == "tenet/ml1-pick-place-e5-dart0p25-s2-v0"
+        == "tenet/mt10-e40-dart0p00-s0-v1"
+    assert data.dataset_id("ml1-pick-place", 5, 0.25, 2) == "tenet/ml1-pick-place-e5-dart0p25-s2-v1"
     a = data.dataset_id("mt10", 40, 0.0, 0, tasks=["reach-v3", "push-v3"])
     b = data.dataset_id("mt10", 40, 0.0, 0, tasks=["push-v3", "reach-v3"])
     assert a == b != data.dataset_id("mt10", 40, 0.0, 0, tasks=["reach-v3"])

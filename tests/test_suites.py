@@ -197,3 +197,33 @@ def test_ml1_expert_sees_the_goal_the_policy_does_not():
     assert np.all(obs[36:39] == 0.0)
     a = expert.act(obs, env)
     assert a.shape == (4,) and np.all(np.abs(a) <= 1.0)
+
+
+def _expert_success(env, act, seed: int) -> int | None:
+    """Step at which the episode first succeeds, or None within the horizon."""
+    obs, _ = env.reset(seed=seed)
+    for t in range(env.max_steps):
+        obs, _, _, truncated, info = env.step(act(obs))
+        if info["success"]:
+            return t
+        if truncated:
+            break
+    return None
+
+
+def test_repaired_peg_expert_lifts_a_grasp_the_script_never_lifts():
+    """Test variation 22 of peg-insert-side: the script grasps the peg 2.6 cm below the hand and
+    then pushes down forever; the repaired expert lifts it and inserts it."""
+    from tenet.experts.metaworld import MetaWorldExpert, PegInsertSideExpert
+
+    s = get_suite("mt10")
+    expert = s.expert("peg-insert-side-v3")
+    assert isinstance(expert, PegInsertSideExpert)
+    script = MetaWorldExpert("peg-insert-side-v3")
+    env = s.make_env("peg-insert-side-v3", "test", 22)
+    try:
+        assert _expert_success(env, lambda o: script.act(o, env), seed=22) is None
+        assert _expert_success(env, lambda o: expert.act(o, env), seed=22) is not None
+    finally:
+        env.close()
+    assert type(s.expert("reach-v3")) is MetaWorldExpert  # every other task keeps its script

@@ -3,6 +3,8 @@
 The scripted policies parse the full 39-d observation, goal included.  In ML1 the policy's
 observation hides the goal, so the expert rebuilds the full observation from the env's true
 goal (`env.unwrapped._target_pos`); the stored observation stays goal-free.
+
+One scripted policy is repaired: peg-insert-side-v3 (see `PegInsertSideExpert`).
 """
 
 from __future__ import annotations
@@ -44,3 +46,46 @@ class MetaWorldExpert:
 
     def act(self, obs: np.ndarray, env: Any) -> np.ndarray:
         return np.clip(self.act_raw(obs, env), -1.0, 1.0)
+
+
+class PegInsertSideExpert(MetaWorldExpert):
+    """Meta-World's peg-insert-side-v3 script with its two knife-edge thresholds made robust.
+
+    The original (a) starts lifting only once the hand is within 2.5 cm of the peg's height, but
+    a grasped peg hangs 2.1-2.6 cm below the hand, so some grasps never lift; and (b) steers the
+    HAND to z = 0.16 while requiring the PEG's y-z to be within 3 cm of (hole y, 0.16), so the
+    sagging peg ends 2-3 cm off and the script dithers at that boundary. Cloned policies stall
+    exactly there (measured, test variations of seed 1: script 0.90, its clone 0.70). Here the
+    lift threshold is 3 cm and the peg itself is steered to z = 0.15 on the hole's line; the
+    rest (waypoints, gains, grip) is unchanged. Script success: test 1.00, train 0.98 (50 each).
+    """
+
+    LIFT_GAP = 0.03  # original 0.025
+    PEG_Z = 0.15  # peg height aimed at while carrying (the original aims the hand at 0.16)
+
+    def act_raw(self, obs: np.ndarray, env: Any) -> np.ndarray:
+        from metaworld.policies.policy import move
+
+        full = self.full_obs(obs, env)
+        action = np.asarray(self.policy.get_action(full), dtype=np.float64).copy()
+        action[:3] = move(full[:3], to_xyz=self.desired_pos(full), p=25.0)
+        return action
+
+    def desired_pos(self, obs: np.ndarray) -> np.ndarray:
+        hand, peg, goal = obs[:3], obs[4:7], obs[GOAL]
+        hole = np.array([-0.35, goal[1], 0.16])  # the script's own hole line
+        if np.linalg.norm(hand[:2] - peg[:2]) > 0.04:
+            return peg + np.array([0.0, 0.0, 0.3])
+        if abs(hand[2] - peg[2]) > self.LIFT_GAP:
+            return peg
+        # steer the peg, not the hand: aim = where the hand must be for the peg to be on the line
+        aim = np.array([hole[0], hole[1], self.PEG_Z]) + (hand - peg) * np.array([0.0, 1.0, 1.0])
+        if np.linalg.norm(peg[1:] - hole[1:]) > 0.03:
+            return aim + np.array([0.4, 0.0, 0.0])
+        return aim
+
+
+def make_expert(env_name: str, goal_hidden: bool = False) -> MetaWorldExpert:
+    """The expert used for `env_name`: the scripted policy, or its repaired version."""
+    cls = PegInsertSideExpert if env_name == "peg-insert-side-v3" else MetaWorldExpert
+    return cls(env_name, goal_hidden=goal_hidden)

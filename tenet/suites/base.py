@@ -55,6 +55,10 @@ class Suite:
     task_names: list[str]
     train_tasks: list[str]
     test_tasks: list[str]
+    post_success_steps: int = 0
+    """expert steps recorded after an episode's first success (0: the episode ends there)"""
+    dataset_version: int = 0
+    """bumped whenever the experts or the recording change, so cached datasets are not reused"""
 
     # -- validation -------------------------------------------------------------------------
     def check_task(self, name: str) -> None:

@@ -215,6 +215,9 @@ class MetaWorldSuite(Suite):
     obs_dim = OBS_DIM
     act_dim = ACT_DIM
     max_steps = MAX_STEPS
+    # v1 (Dec 2026): repaired peg-insert-side expert, 20 expert steps recorded past the first success
+    post_success_steps = 20
+    dataset_version = 1
     goal_hidden = False
 
     def env_name(self, task: str) -> str:
@@ -237,10 +240,10 @@ class MetaWorldSuite(Suite):
         return MetaWorldTaskEnv(raw, self, task, split, variation, name, self.goal_hidden, self.max_steps)
 
     def expert(self, task: str):
-        from tenet.experts.metaworld import MetaWorldExpert
+        from tenet.experts.metaworld import make_expert
 
         self.check_task(task)
-        return MetaWorldExpert(self.env_name(task), goal_hidden=self.goal_hidden)
+        return make_expert(self.env_name(task), goal_hidden=self.goal_hidden)
 
 
 class MTSuite(MetaWorldSuite):
