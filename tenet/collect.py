@@ -1,6 +1,10 @@
 """tenet-collect: collect (or reuse) expert demonstrations for a suite into a local Minari dataset.
 
     tenet-collect --suite mt10 --episodes 40 --dart 0.0 --seed 0 --workers 2 [--tasks a,b]
+    tenet-collect --suite cheetah-vel            # the suite's defaults: 20 episodes, DART 0.2
+
+Episodes and DART noise default to the suite's (Meta-World 40 / 0.0, locomotion 20 / 0.2). The
+summary reports expert success per task, or mean return per task for return-only suites.
 """
 
 from __future__ import annotations
@@ -20,9 +24,11 @@ def _parser() -> argparse.ArgumentParser:
 
     p = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     p.add_argument("--suite", default="mt10", help=f"one of {', '.join(SUITE_NAMES)} (default mt10)")
-    p.add_argument("--episodes", type=int, default=40, help="episodes per task (default 40)")
-    p.add_argument("--dart", type=float, default=0.0,
-                   help="std of the Gaussian noise added to executed actions; labels stay clean (default 0)")
+    p.add_argument("--episodes", type=int, default=None,
+                   help="episodes per task (default: the suite's, 40 Meta-World, 20 locomotion)")
+    p.add_argument("--dart", type=float, default=None,
+                   help="std of the Gaussian noise added to executed actions; labels stay clean "
+                        "(default: the suite's, 0 Meta-World, 0.2 locomotion)")
     p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     p.add_argument("--workers", type=int, default=2, help="processes, one task per job (default 2)")
     p.add_argument("--tasks", default=None,
@@ -42,11 +48,16 @@ def _main(argv: list[str] | None) -> int:
         tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
         for t in tasks:
             suite.check_task(t)
+    episodes = suite.default_episodes if args.episodes is None else args.episodes
+    dart = suite.default_dart if args.dart is None else args.dart
     t0 = time.perf_counter()
-    did = collect(suite, args.episodes, args.dart, args.seed, tasks, workers=args.workers,
+    did = collect(suite, episodes, dart, args.seed, tasks, workers=args.workers,
                   progress=not args.no_progress)
     seconds = time.perf_counter() - t0
     demos = read_dataset(did, suite, only_success=False)
+    if suite.metric == "return":
+        _report_returns(did, demos, suite.max_steps, seconds)
+        return 0
     ok = read_dataset(did, suite, only_success=True)
     n_eps = len(np.unique(demos.episode_index))
     n_ok = len(np.unique(ok.episode_index))
@@ -59,6 +70,18 @@ def _main(argv: list[str] | None) -> int:
     for task, rate in demos.success_rate.items():
         print(f"  {task:<{width}}  {rate:.3f}")
     return 0
+
+
+def _report_returns(did: str, demos, max_steps: int, seconds: float) -> None:
+    """Return-only suites: every episode is kept; the expert's quality is its mean return."""
+    n_eps = len(np.unique(demos.episode_index))
+    print(f"dataset {did}")
+    print(f"episodes {n_eps} (all kept: return-only suite), steps {len(demos)}, {seconds:.1f} s")
+    print(f"expert mean return ({max_steps}-step episodes), mean "
+          f"{np.mean(list(demos.mean_return.values())):.1f}:")
+    width = max(len(t) for t in demos.mean_return)
+    for task, ret in demos.mean_return.items():
+        print(f"  {task:<{width}}  {ret:.1f}")
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -1,7 +1,10 @@
 """Expert demonstrations: collect (cached, resumable, optionally DART-noised) and load as arrays.
 
 Collection runs each task's expert for `episodes_per_task` episodes (episode k of a task uses
-train variation k mod n_variations), stopping at the first success or after max_steps. DART:
+train variation k mod n_variations), stopping at the first success, the env's own termination
+(a fallen ant) or after max_steps. Which episodes training keeps is the suite's call: success
+suites (Meta-World) keep successful ones, return suites (locomotion, `suite.metric == "return"`)
+keep every episode (`only_success=None`, the default, asks the suite). DART:
 the executed action is clip(label + N(0, sigma^2), -1, 1) from a per-task seeded RNG, while the
 stored label stays the clean expert action clipped to [-1, 1].
 
@@ -68,6 +71,7 @@ class Demos:
     success_rate: dict[str, float]  # per collected task, expert success ("ever") during collection
     dataset_id: str = ""
     variation: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # (N,) per step
+    mean_return: dict[str, float] = field(default_factory=dict)  # per collected task, all episodes
 
     def __len__(self) -> int:
         return int(self.obs.shape[0])
@@ -225,12 +229,16 @@ def collect_task(suite_name: str, task: str, episodes: int, dart_sigma: float, s
         _write_npz_atomic(Path(shard), arrays)
     steps = int(arrays["obs_len"].sum() - len(eps))
     ok = float(np.mean([e["success"].max() > 0 for e in eps]))
-    return {"task": task, "success": ok, "steps": steps, "seconds": seconds}
+    ret = float(np.mean([e["reward"].sum() for e in eps]))
+    return {"task": task, "success": ok, "mean_return": ret, "steps": steps, "seconds": seconds}
 
 
 def _collect_job(args: tuple) -> dict[str, Any]:
+    """Worker side: one task; each finished episode is reported on the queue (for the bar)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    return collect_task(*args)
+    *job, queue = args
+    report = None if queue is None else (lambda task, ok: queue.put(task))
+    return collect_task(*job, on_episode=report)
 
 
 def _shard_episodes(path: Path) -> list[dict[str, np.ndarray]]:
@@ -277,31 +285,82 @@ def _collect_shards(suite_name: str, tasks: list[str], episodes: int, sigma: flo
                     shard_dir: Path, workers: int, progress: bool, total_tasks: int) -> None:
     from tqdm import tqdm
 
+    from tenet.suites import get_suite
+
+    by_return = get_suite(suite_name).metric == "return"
+    # The bar counts episodes (its ETA is episodes left / observed rate); the postfix shows the
+    # last finished task's success rate, or its mean return for return-only suites.
     bar = tqdm(total=len(tasks) * episodes, unit="ep", disable=not progress, dynamic_ncols=True,
                desc=f"{suite_name} demos ({total_tasks - len(tasks)}/{total_tasks} tasks cached)")
     done: dict[str, float] = {}
 
-    def postfix(task: str, rate: float) -> None:
-        done[task] = rate
-        bar.set_postfix_str(f"{task} {rate:.2f}, mean {np.mean(list(done.values())):.3f}")
+    def postfix(res: dict[str, Any]) -> None:
+        value = res["mean_return"] if by_return else res["success"]
+        done[res["task"]] = value
+        mean = np.mean(list(done.values()))
+        if by_return:
+            bar.set_postfix_str(f"{res['task']} return {value:.1f}, mean {mean:.1f}")
+        else:
+            bar.set_postfix_str(f"{res['task']} {value:.2f}, mean {mean:.3f}")
 
     jobs = [(suite_name, t, episodes, sigma, seed, str(shard_dir / f"{t}.npz")) for t in tasks]
     try:
         if workers <= 1 or len(jobs) == 1:
             for job in jobs:
-                res = collect_task(*job, on_episode=lambda task, ok: bar.update(1))
-                postfix(res["task"], res["success"])
+                postfix(collect_task(*job, on_episode=lambda task, ok: bar.update(1)))
         else:
-            import multiprocessing as mp
-
-            # spawn: a clean interpreter per worker (forking a process that holds MuJoCo / torch
-            # state is fragile); results do not depend on the worker count (per-task RNGs).
-            with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
-                for res in pool.imap_unordered(_collect_job, jobs):
-                    bar.update(episodes)
-                    postfix(res["task"], res["success"])
+            _collect_parallel(jobs, workers, progress, bar, postfix)
     finally:
         bar.close()
+
+
+def _collect_parallel(jobs: list[tuple], workers: int, progress: bool, bar, postfix) -> None:
+    """One task per job on a pool of spawned workers; episodes tick the bar as they finish.
+
+    spawn: a clean interpreter per worker (forking a process that holds MuJoCo / torch state is
+    fragile); results do not depend on the worker count (per-task RNGs).  A locomotion task is
+    minutes of MPPI, so workers report every episode through a queue, not just every task.
+    """
+    import multiprocessing as mp
+    from contextlib import ExitStack
+
+    ctx = mp.get_context("spawn")
+    with ExitStack() as stack:
+        q = stack.enter_context(ctx.Manager()).Queue() if progress else None
+        pool = stack.enter_context(ctx.Pool(min(workers, len(jobs))))
+        finished: list[dict[str, Any]] = []  # appended by the pool's result thread
+        handles = [pool.apply_async(_collect_job, ((*job, q),), callback=finished.append) for job in jobs]
+        shown = 0
+        while shown < len(jobs):
+            _drain(q, bar, timeout=0.5)
+            while shown < len(finished):
+                postfix(finished[shown])
+                shown += 1
+            for h in handles:
+                if h.ready() and not h.successful():
+                    h.get()  # re-raises the worker's exception here
+        _drain(q, bar, timeout=0.0)
+        bar.update(bar.total - bar.n)  # without a queue (no progress) nothing ticked
+
+
+def _drain(q, bar, timeout: float) -> None:
+    """Tick the bar once per episode reported on the queue, waiting up to `timeout` for the first."""
+    import queue
+
+    if q is None:
+        time.sleep(timeout)
+        return
+    n = 0
+    try:
+        q.get(timeout=timeout) if timeout > 0 else q.get_nowait()
+        n = 1
+        while True:
+            q.get_nowait()
+            n += 1
+    except queue.Empty:
+        pass
+    if n:
+        bar.update(n)
 
 
 def _dataset_path(did: str) -> Path:
@@ -364,7 +423,7 @@ def _create(minari, did, buffers, suite, tasks, episodes, sigma, seed) -> None:
         buffer=buffers,
         observation_space=gym.spaces.Box(-np.inf, np.inf, (suite.obs_dim,), np.float64),
         action_space=gym.spaces.Box(-1.0, 1.0, (suite.act_dim,), np.float32),
-        algorithm_name="metaworld-scripted" + (f"+dart{sigma:g}" if sigma > 0 else ""),
+        algorithm_name=suite.expert_name + (f"+dart{sigma:g}" if sigma > 0 else ""),
         author="tenet",
         description=json.dumps({
             "suite": suite.name, "tasks": tasks, "task_names": suite.task_names,
@@ -376,16 +435,22 @@ def _create(minari, did, buffers, suite, tasks, episodes, sigma, seed) -> None:
 
 def load_demos(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: int = 0,
                tasks: list[str] | None = None, workers: int = 1, progress: bool = True,
-               only_success: bool = True) -> Demos:
-    """Collect if missing (cached, resumable), then load; successful episodes only by default."""
+               only_success: bool | None = None) -> Demos:
+    """Collect if missing (cached, resumable), then load; `only_success=None`: the suite decides
+    (successful episodes only for success suites, every episode for return-only suites)."""
     s = _suite(suite)
     did = collect(s, episodes_per_task, dart_sigma, seed, tasks, workers, progress)
     return read_dataset(did, s, only_success=only_success)
 
 
-def read_dataset(did: str, suite: Any, only_success: bool = True) -> Demos:
-    """Read a collected Minari dataset into flat step arrays (obs/label/action per step)."""
+def read_dataset(did: str, suite: Any, only_success: bool | None = None) -> Demos:
+    """Read a collected Minari dataset into flat step arrays (obs/label/action per step).
+
+    only_success: keep successful episodes only; None = the suite's rule (see `keeps_failed_episodes`).
+    """
     s = _suite(suite)
+    if only_success is None:
+        only_success = not s.keeps_failed_episodes
     minari = _use_local_minari()
     try:
         ds = minari.load_dataset(did)
@@ -393,11 +458,13 @@ def read_dataset(did: str, suite: Any, only_success: bool = True) -> Demos:
         raise TenetError(f"cannot load dataset {did}: {exc}") from None
     obs, label, action, tidx, eidx, var = [], [], [], [], [], []
     tried: dict[int, list[bool]] = {}
+    returns: dict[int, list[float]] = {}
     for ep in ds.iterate_episodes():
         info = ep.infos
         ti = int(info["task_index"][0])
         ok = bool(np.max(info["success"]) > 0)
         tried.setdefault(ti, []).append(ok)
+        returns.setdefault(ti, []).append(float(np.sum(ep.rewards)))
         if only_success and not ok:
             continue
         t = len(ep.actions)
@@ -421,4 +488,5 @@ def read_dataset(did: str, suite: Any, only_success: bool = True) -> Demos:
         success_rate={s.task_names[i]: float(np.mean(v)) for i, v in sorted(tried.items())},
         dataset_id=did,
         variation=cat(var, (0,), np.int64),
+        mean_return={s.task_names[i]: float(np.mean(v)) for i, v in sorted(returns.items())},
     )

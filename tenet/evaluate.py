@@ -1,8 +1,18 @@
-"""Evaluation protocol (DESIGN.md 3.4): success ever within the horizon on unseen goal variations.
+"""Evaluation protocol (DESIGN.md 3.4): success ever within the horizon on unseen goal variations,
+or, for return-only suites (locomotion), the episode return.
 
 A policy is instantiated once per sentence; episode e of a task uses sentence e mod n and test
 variation e mod n_variations, so every number covers both held-out wording and held-out goals.
 Levels: L0 = held-out canonical sentences, L1 = reworded, L2 = longer and indirect paraphrases.
+
+Return-only suites (`suite.metric == "return"`): per test task the mean return +- std over the
+episodes (200 steps, or until an ant falls).  Cheetah-Vel also reports the achieved velocity of
+each episode, the mean forward velocity over its last 20 steps (Prompt-DT / the paper), against
+the instructed target: per task its mean +- std and the mean |achieved - instructed| over the
+episodes.  For a free-form `--instruction`, "instructed" is the speed the sentence names (the env
+still rewards the task's own target).  `--plot velocity.png` adds the out-of-distribution
+instruction (3.5 m/s, beyond the 3.0 m/s training range, scored but never averaged in) and draws
+achieved against instructed velocity (tenet.plot).
 """
 
 from __future__ import annotations
@@ -24,37 +34,89 @@ from tenet.errors import TenetError
 
 PROG = "tenet-eval"
 LEVELS = {"L0": "l0_test", "L1": "l1", "L2": "l2"}
+VELOCITY_WINDOW = 20  # achieved velocity = mean forward velocity over the last 20 steps (the paper's)
+OOD_VELOCITY = 3.5  # the paper figure's out-of-distribution instruction (training targets <= 3.0)
 Policy = Callable[[np.ndarray], np.ndarray]
 
 
-def run_episode(env, policy: Policy, max_steps: int, seed: int) -> dict:
-    """One rollout; stops at the first success, as Meta-World's own evaluation does."""
+def achieved_velocity(velocities, window: int = VELOCITY_WINDOW) -> float:
+    """Mean of the last `window` per-step forward velocities (all of them if the episode is shorter)."""
+    v = np.asarray(velocities, dtype=np.float64).ravel()
+    if v.size == 0:
+        raise TenetError("achieved velocity of an empty episode")
+    return float(v[-window:].mean())
+
+
+def run_episode(env, policy: Policy, max_steps: int, seed: int, velocity_key: str | None = None) -> dict:
+    """One rollout; stops at the first success, as Meta-World's own evaluation does.
+
+    velocity_key: info entry holding the step's forward velocity; if given, the result also has
+    "achieved_velocity" (see `achieved_velocity`).
+    """
     obs, _ = env.reset(seed=seed)
     total, success, steps = 0.0, False, 0
+    velocities: list[float] = []
     for steps in range(1, max_steps + 1):
         action = policy(obs)
         obs, reward, terminated, truncated, info = env.step(action)
         total += float(reward)
+        if velocity_key is not None:
+            velocities.append(float(info[velocity_key]))
         if info.get("success", 0.0) >= 1.0:
             success = True
             break
         if terminated or truncated:
             break
-    return {"success": success, "steps": steps, "return": total}
+    result = {"success": success, "steps": steps, "return": total}
+    if velocity_key is not None:
+        result["achieved_velocity"] = achieved_velocity(velocities)
+    return result
 
 
-def run_episodes(suite, task: str, policies: list[Policy], seed: int = 0, split: str = "test") -> list[dict]:
-    """Episode e runs policies[e] on variation e mod n_variations of the split (one env per task)."""
-    n_var = suite.n_variations(task, split)
-    env = suite.make_env(task, split, 0)
+def run_episodes(suite, task: str, policies: list[Policy], seed: int = 0, split: str = "test",
+                 goal: float | None = None, velocity_key: str | None = None) -> list[dict]:
+    """Episode e runs policies[e] on variation e mod n_variations of the split (one env per task).
+
+    goal: a locomotion goal outside the task set (e.g. 3.5 m/s) instead of `task`'s own env.
+    """
+    if goal is None:
+        n_var = suite.n_variations(task, split)
+        env = suite.make_env(task, split, 0)
+    else:  # locomotion: every goal shares the same start states
+        n_var = suite.n_variations(suite.task_names[0], split)
+        env = suite.make_goal_env(goal, split, 0)
     results = []
     try:
         for e, policy in enumerate(policies):
             env.set_variation(e % n_var)
-            results.append(run_episode(env, policy, suite.max_steps, seed=seed * 100_003 + e))
+            results.append(run_episode(env, policy, suite.max_steps, seed=seed * 100_003 + e,
+                                       velocity_key=velocity_key))
     finally:
         env.close()
     return results
+
+
+def summarize_returns(episodes: list[dict], instructed: float | None = None) -> dict:
+    """Return-suite metrics of one (level, task) cell: mean/std return, and with `instructed` the
+    achieved velocity mean/std and mean |achieved - instructed| over the episodes."""
+    returns = np.array([r["return"] for r in episodes], dtype=np.float64)
+    out = {
+        "episodes": len(episodes),
+        "mean_return": float(returns.mean()),
+        "std_return": float(returns.std()),
+        "mean_steps": float(np.mean([r["steps"] for r in episodes])),
+        "returns": [round(float(r), 4) for r in returns],
+    }
+    if instructed is not None:
+        v = np.array([r["achieved_velocity"] for r in episodes], dtype=np.float64)
+        out.update(
+            instructed_velocity=float(instructed),
+            achieved_velocity_mean=float(v.mean()),
+            achieved_velocity_std=float(v.std()),
+            velocity_abs_error=float(np.mean(np.abs(v - instructed))),
+            achieved_velocities=[round(float(x), 4) for x in v],
+        )
+    return out
 
 
 def parse_levels(text: str) -> list[str]:
@@ -81,6 +143,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="arithmetic of the C policy with --backend c (default: f32)")
     p.add_argument("--seed", type=int, default=0, help="evaluation seed (default: 0)")
     p.add_argument("--json", default=None, help="write results as JSON to this path")
+    p.add_argument("--plot", default=None,
+                   help="cheetah-vel: draw achieved vs instructed velocity (held-out targets and the "
+                        "3.5 m/s out-of-distribution instruction) to this .png/.pdf/.svg (needs matplotlib)")
+    p.add_argument("--ood-velocity", type=float, default=None,
+                   help=f"cheetah-vel: also score this out-of-distribution target speed, m/s, reported apart "
+                        f"(default: {OOD_VELOCITY} with --plot, else none)")
     p.add_argument("--threads", type=int, default=1, help="torch threads per process (default: 1)")
     p.add_argument("--workers", type=int, default=1, help="evaluation processes, one task at a time each (default: 1)")
     return p
@@ -120,34 +188,83 @@ def evaluate(args: argparse.Namespace) -> dict:
             for t in tasks:
                 suite.check_task(t)
         sentence_sets = {lvl: {t: suite.descriptions(t, LEVELS[lvl]) for t in tasks} for lvl in levels}
+    by_return = suite.metric == "return"
+    velocity = by_return and suite.tracks_velocity
+    ood = args.ood_velocity if args.ood_velocity is not None else (OOD_VELOCITY if args.plot else None)
+    if args.plot:
+        from tenet.plot import check_plot_path
+
+        if not velocity:
+            raise TenetError(f"--plot draws achieved vs instructed velocity: cheetah-vel only (not {suite.name})")
+        if args.instruction is not None:
+            raise TenetError("--plot covers the held-out targets and cannot be combined with --instruction")
+        check_plot_path(args.plot)
+    if ood is not None and not velocity:
+        raise TenetError(f"--ood-velocity is for cheetah-vel (not {suite.name})")
+    if ood is not None and not (np.isfinite(ood) and ood > 0):
+        raise TenetError(f"--ood-velocity must be a positive speed in m/s (got {ood})")
     encoder = load_encoder(args.encoder or ckpt.encoder, ckpt.pooling)
 
-    jobs = [
-        Job(level=level, task=task, texts=per_task[task], embeddings=encoder.embed(per_task[task], prog=PROG),
-            episodes=args.episodes, seed=args.seed, backend=args.backend, checkpoint=str(ckpt.path),
-            suite=suite.name, precision=args.precision)
-        for level, per_task in sentence_sets.items()
-        for task in tasks
-    ]
+    def instructed(task: str, texts: list[str]) -> float | None:
+        """What the sentence asks for (cheetah-vel): its own number for a free-form instruction."""
+        if not velocity:
+            return None
+        if args.instruction is not None:
+            named = suite.instructed_velocity(texts[0])
+            return suite.goal(task) if named is None else named
+        return suite.goal(task)
+
+    def job(level: str, task: str, texts: list[str], **extra) -> Job:
+        return Job(level=level, task=task, texts=texts, embeddings=encoder.embed(texts, prog=PROG),
+                   episodes=args.episodes, seed=args.seed, backend=args.backend, checkpoint=str(ckpt.path),
+                   suite=suite.name, precision=args.precision, **extra)
+
+    jobs = [job(level, task, per_task[task], instructed=instructed(task, per_task[task]))
+            for level, per_task in sentence_sets.items() for task in tasks]
+    if ood is not None:  # beyond the training range: scored per level, never averaged in
+        jobs += [job(level, suite.task_name(ood), suite.goal_descriptions(ood, LEVELS[level]), goal=float(ood),
+                     instructed=float(ood), extrapolation=True) for level in sentence_sets]
     results: dict = {"levels": {lvl: {"per_task": {}, "detail": {}} for lvl in sentence_sets}}
     started = time.time()
-    for job, detail in zip(jobs, _map(run_job, jobs, args.workers, args.threads)):
-        results["levels"][job.level]["per_task"][job.task] = detail["success"]
-        results["levels"][job.level]["detail"][job.task] = detail
+    for job_, detail in zip(jobs, _map(run_job, jobs, args.workers, args.threads)):
+        cell = results["levels"][job_.level]
+        if job_.extrapolation:
+            cell.setdefault("extrapolation", {})[job_.task] = detail
+        else:
+            cell["per_task"][job_.task] = detail["mean_return"] if by_return else detail["success"]
+            cell["detail"][job_.task] = detail
         gaps = ""
         if "max_abs_action_delta_c_vs_torch" in detail:
             gaps = (f"  max|C-torch| {detail['max_abs_action_delta_c_vs_torch']:.2e}"
                     f"  max|C-reference| {detail['max_abs_action_delta_c_vs_reference']:.2e}")
-        print(f"{PROG}: [{job.level}] {job.task:<28s} success {detail['success']:.2f}{gaps}", file=sys.stderr, flush=True)
+        if by_return:
+            line = f"return {detail['mean_return']:.1f} +- {detail['std_return']:.1f}"
+            if velocity:
+                line += (f"  v {detail['achieved_velocity_mean']:.3f} +- {detail['achieved_velocity_std']:.3f}"
+                         f" (instructed {detail['instructed_velocity']:g}, |err| {detail['velocity_abs_error']:.3f})")
+        else:
+            line = f"success {detail['success']:.2f}"
+        print(f"{PROG}: [{job_.level}] {job_.task:<28s} {line}{gaps}", file=sys.stderr, flush=True)
     for level in results["levels"].values():
-        level["mean_success"] = float(np.mean(list(level["per_task"].values())))
+        if by_return:
+            level["mean_return"] = float(np.mean(list(level["per_task"].values())))
+            if velocity:
+                level["mean_velocity_abs_error"] = float(np.mean([d["velocity_abs_error"]
+                                                                  for d in level["detail"].values()]))
+        else:
+            level["mean_success"] = float(np.mean(list(level["per_task"].values())))
     if args.backend == "c":
         for key in ("max_abs_action_delta_c_vs_torch", "max_abs_action_delta_c_vs_reference"):
-            results[key] = max(d[key] for lvl in results["levels"].values() for d in lvl["detail"].values())
+            results[key] = max(d[key] for lvl in results["levels"].values()
+                               for d in [*lvl["detail"].values(), *lvl.get("extrapolation", {}).values()])
     first = next(iter(results["levels"].values()))
+    if by_return:
+        results.update(metric="return", mean_return=first["mean_return"], per_task=first["per_task"])
+        if velocity:
+            results["mean_velocity_abs_error"] = first["mean_velocity_abs_error"]
+    else:
+        results.update(mean_success=first["mean_success"], per_task=first["per_task"])
     results.update(
-        mean_success=first["mean_success"],
-        per_task=first["per_task"],
         settings={
             "checkpoint": str(ckpt.path), "checkpoint_sha256": ckpt.sha256, "suite": suite.name,
             "encoder": encoder.id, "levels": list(sentence_sets), "episodes": args.episodes,
@@ -155,6 +272,9 @@ def evaluate(args: argparse.Namespace) -> dict:
             "workers": args.workers,
             "instruction": args.instruction, "task": args.task,
             "command": "tenet-eval " + " ".join(shlex.quote(a) for a in args.argv),
+            **({"metric": "return", "max_steps": suite.max_steps} if by_return else {}),
+            **({"velocity_window": VELOCITY_WINDOW, "ood_velocity": ood,
+                "train_max_velocity": max(suite.goal(t) for t in suite.train_tasks)} if velocity else {}),
         },
         eval_seconds=round(time.time() - started, 1),
     )
@@ -175,6 +295,9 @@ class Job:
     checkpoint: str
     suite: str
     precision: str = "f32"
+    goal: float | None = None  # locomotion goal outside the task set (the OOD instruction's env)
+    instructed: float | None = None  # cheetah-vel: the velocity the sentences ask for
+    extrapolation: bool = False  # out-of-distribution cell: reported apart, not in the means
 
 
 @lru_cache(maxsize=2)
@@ -204,12 +327,16 @@ def run_job(job: Job) -> dict:
         policies = [_compared(c_policies[e % n], torch_policies[e % n].act, max_delta) for e in range(job.episodes)]
     else:
         policies = [torch_policies[e % n].act for e in range(job.episodes)]
-    episodes = run_episodes(suite, job.task, policies, seed=job.seed)
-    detail = {
-        "success": float(np.mean([r["success"] for r in episodes])),
-        "mean_steps": float(np.mean([r["steps"] for r in episodes])),
-        "mean_return": float(np.mean([r["return"] for r in episodes])),
-    }
+    velocity_key = suite.velocity_key if suite.metric == "return" and suite.tracks_velocity else None
+    episodes = run_episodes(suite, job.task, policies, seed=job.seed, goal=job.goal, velocity_key=velocity_key)
+    if suite.metric == "return":
+        detail = summarize_returns(episodes, job.instructed if velocity_key else None)
+    else:
+        detail = {
+            "success": float(np.mean([r["success"] for r in episodes])),
+            "mean_steps": float(np.mean([r["steps"] for r in episodes])),
+            "mean_return": float(np.mean([r["return"] for r in episodes])),
+        }
     if job.backend == "c":
         detail["max_abs_action_delta_c_vs_torch"] = max_delta["torch"]
         detail["max_abs_action_delta_c_vs_reference"] = max_delta["reference"]
@@ -248,6 +375,9 @@ def _compared(c_policy, torch_policy: Policy, max_delta: dict) -> Policy:
 
 
 def print_table(results: dict) -> None:
+    if results.get("metric") == "return":
+        print_return_table(results)
+        return
     levels = list(results["levels"])
     tasks = list(next(iter(results["levels"].values()))["per_task"])
     width = max(12, *(len(t) for t in tasks))
@@ -255,6 +385,35 @@ def print_table(results: dict) -> None:
     for t in tasks:
         print(f"{t:<{width}s} " + " ".join(f"{results['levels'][lvl]['per_task'][t]:7.2f}" for lvl in levels))
     print(f"{'mean':<{width}s} " + " ".join(f"{results['levels'][lvl]['mean_success']:7.3f}" for lvl in levels))
+
+
+def print_return_table(results: dict) -> None:
+    """One block per level: return mean +- std per task; for cheetah-vel the achieved velocity too."""
+    n = results["settings"]["episodes"]
+    for name, level in results["levels"].items():
+        rows = [(t, d, "") for t, d in level["detail"].items()]
+        rows += [(t, d, " *") for t, d in level.get("extrapolation", {}).items()]
+        velocity = "instructed_velocity" in rows[0][1]
+        width = max(12, *(len(t) + len(mark) for t, _, mark in rows))
+        head = f"[{name}] {'task':<{width}s} {'return (mean +- std)':>22s}"
+        if velocity:
+            head += f" {'instructed':>10s} {'achieved v (m/s)':>18s} {'|err|':>7s}"
+        print(head)
+        for task, d, mark in rows:
+            line = f"{'':{len(name) + 2}s} {task + mark:<{width}s} {d['mean_return']:12.1f} +- {d['std_return']:6.1f}"
+            if velocity:
+                line += (f" {d['instructed_velocity']:10.3f} {d['achieved_velocity_mean']:9.3f} +- "
+                         f"{d['achieved_velocity_std']:5.3f} {d['velocity_abs_error']:7.3f}")
+            print(line)
+        mean = f"{'':{len(name) + 2}s} {'mean':<{width}s} {level['mean_return']:12.1f}"
+        if velocity:
+            mean += f"{'':{10 + 30}s}{level['mean_velocity_abs_error']:7.3f}"
+        print(mean)
+    if any("extrapolation" in lv for lv in results["levels"].values()):
+        print("* out-of-distribution instruction (beyond the training range): not in the means")
+    print(f"({n} episodes per task; return over {results['settings'].get('max_steps', '?')} steps"
+          + (f"; achieved v = mean forward velocity over the last {VELOCITY_WINDOW} steps)"
+             if "mean_velocity_abs_error" in results else ")"))
 
 
 def write_json(path: str, results: dict) -> None:
@@ -275,6 +434,11 @@ def main(argv: list[str] | None = None) -> None:
         if args.json:
             write_json(args.json, results)
             print(f"{PROG}: wrote {args.json}")
+        if args.plot:
+            from tenet.plot import velocity_plot
+
+            velocity_plot(results, args.plot)
+            print(f"{PROG}: wrote {args.plot}")
         return 0
 
     run_main(body, PROG, argv)

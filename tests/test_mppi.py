@@ -103,3 +103,51 @@ def test_bad_settings_are_one_line_errors():
 def test_suite_expert_is_mppi_with_suite_settings():
     assert isinstance(get_suite("ant-dir").expert("dir-043.2deg"), MPPIExpert)
     assert get_suite("cheetah-dir").expert("dir-1").config.samples == 96
+
+
+def test_fewer_iterations_once_the_warm_start_is_good(monkeypatch):
+    from tenet.experts import mppi
+
+    calls = []
+    real = mppi.rollout.rollout
+
+    def counting(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(mppi.rollout, "rollout", counting)
+    env = get_suite("cheetah-vel").make_env("vel-1.2", "train", 0)
+    ex = MPPIExpert.for_suite("cheetah-vel", samples=8, horizon=4, iterations=3, warm_iterations=1, cold_steps=2)
+    obs, _ = env.reset()
+    per_step = []
+    for _ in range(4):
+        before = len(calls)
+        obs, *_ = env.step(ex.act(obs, env))
+        per_step.append(len(calls) - before)
+    assert per_step == [3, 3, 1, 1]
+    env.reset()  # a new episode starts cold again
+    before = len(calls)
+    ex.act(obs, env)
+    assert len(calls) - before == 3
+
+
+def test_coarser_planning_model_leaves_the_env_exact():
+    env = get_suite("ant-dir").make_env("dir-000.0deg", "train", 0)
+    obs, _ = env.reset()
+    raw = env.unwrapped
+    ex = MPPIExpert.for_suite("ant-dir", samples=4, horizon=3, plan_substeps=2, plan_integrator="euler")
+    a = ex.act(obs, env)
+    assert a.shape == (8,) and np.all(np.abs(a) <= 1.0)
+    assert ex._model is not raw.model and ex._fs == 2
+    assert ex._model.opt.timestep == pytest.approx(raw.dt / 2)  # a plan still spans H * 0.05 s
+    assert ex._model.opt.integrator == 0 and raw.model.opt.integrator == 1  # Euler plans, RK4 runs
+    assert raw.model.opt.timestep == 0.01 and ex._states.shape[1] == 3 * 2
+    same = MPPIExpert.for_suite("cheetah-vel", samples=4, horizon=3)
+    cheetah = get_suite("cheetah-vel").make_env("vel-1.2", "train", 0)
+    o, _ = cheetah.reset()
+    same.act(o, cheetah)
+    assert same._model is cheetah.unwrapped.model  # defaults: the env's own model, no copy
+    with pytest.raises(TenetError, match="plan_integrator"):
+        MPPIExpert(MPPIConfig(plan_integrator="verlet"))
+    with pytest.raises(TenetError, match="warm_iterations"):
+        MPPIExpert(MPPIConfig(warm_iterations=-1))

@@ -33,6 +33,8 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Any
 
+import copy
+
 import mujoco
 import numpy as np
 from mujoco import rollout
@@ -41,13 +43,17 @@ from tenet.errors import TenetError
 from tenet.suites.locomotion import ANT_HEALTHY_Z as _ANT_HEALTHY_Z
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS  # [time, qpos, qvel, act, plugin]
+INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+               "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}
 
 
 @dataclass(frozen=True)
 class MPPIConfig:
     samples: int = 64  # N sampled sequences per iteration
     horizon: int = 20  # H control steps (1 s of simulated time at dt = 0.05)
-    iterations: int = 2  # re-sampling rounds per control step
+    iterations: int = 2  # re-sampling rounds per control step ...
+    warm_iterations: int = 0  # ... and after the first `cold_steps` steps of an episode (0 = same)
+    cold_steps: int = 25  # steps from rest during which the plan is still poor (the start-up gait)
     sigma: float = 0.35  # noise std in action units (actions live in [-1, 1])
     rho: float = 0.6  # AR(1) correlation between consecutive control steps
     beta: float = 5.0  # inverse temperature, in units of the batch's return std
@@ -55,6 +61,9 @@ class MPPIConfig:
     flip_penalty: float = 2.0  # ... by this much per step per radian
     min_up_z: float = 0.3  # ant: torso z-axis . world up below this counts as fallen
     fall_penalty: float = 5.0  # ant: reward of every step after a fall
+    plan_substeps: int = 0  # physics steps per control step in the planner (0 = the env's frame_skip);
+    # the planning model's timestep becomes dt / plan_substeps, so a plan still spans H * dt seconds
+    plan_integrator: str = ""  # planner's integrator: "" = the env's, or euler / implicitfast / rk4
     seed: int = 0
 
 
@@ -76,11 +85,17 @@ class MPPIExpert:
             raise TenetError("MPPI needs samples >= 2, horizon >= 1 and iterations >= 1")
         if not 0.0 <= config.rho < 1.0:
             raise TenetError(f"MPPI rho must be in [0, 1) (got {config.rho})")
+        if config.warm_iterations < 0 or config.cold_steps < 0:
+            raise TenetError("MPPI warm_iterations and cold_steps must be >= 0")
+        if config.plan_substeps < 0 or (config.plan_integrator and config.plan_integrator not in INTEGRATORS):
+            raise TenetError(f"MPPI plan_substeps must be >= 0 and plan_integrator one of "
+                             f"{', '.join(INTEGRATORS)} (got {config.plan_substeps}, {config.plan_integrator!r})")
         self.config = config
         self.rng = np.random.default_rng(config.seed)
         self._env_id: int | None = None
         self._last_time = -1.0
         self.plan: np.ndarray | None = None  # (H, nu)
+        self.steps = 0  # control steps planned in this episode
 
     @classmethod
     def for_suite(cls, suite_name: str, **overrides: Any) -> "MPPIExpert":
@@ -102,16 +117,34 @@ class MPPIExpert:
         new_env = id(raw) != self._env_id
         if new_env:
             self._env_id = id(raw)
-            self._model = m
-            self._data = [mujoco.MjData(m)]  # one MjData = rollouts on the calling thread
-            self._fs = int(raw.frame_skip)
+            self._model = self.planning_model(m, int(raw.frame_skip))
+            self._data = [mujoco.MjData(self._model)]  # one MjData = rollouts on the calling thread
+            self._fs = self.config.plan_substeps or int(raw.frame_skip)
             self._nstate = mujoco.mj_stateSize(m, STATE_SPEC)
             self._s0 = np.zeros(self._nstate)
             c = self.config
             self._states = np.zeros((c.samples, c.horizon * self._fs, self._nstate))
         if new_env or d.time < self._last_time or d.time == 0.0 or self.plan is None:
             self.plan = np.zeros((self.config.horizon, m.nu))
+            self.steps = 0
         self._last_time = float(d.time)
+
+    def planning_model(self, m: Any, frame_skip: int) -> Any:
+        """The env's model, or a copy with fewer, longer physics steps / another integrator.
+
+        Closed-loop replanning every control step corrects a coarser planning model, and the cost
+        is proportional to the physics steps simulated (measured: Ant-Dir's RK4 is 4 force
+        evaluations per step).  The env itself always runs the exact model.
+        """
+        c = self.config
+        if (c.plan_substeps in (0, frame_skip)) and not c.plan_integrator:
+            return m
+        pm = copy.copy(m)
+        if c.plan_substeps:
+            pm.opt.timestep = m.opt.timestep * frame_skip / c.plan_substeps
+        if c.plan_integrator:
+            pm.opt.integrator = INTEGRATORS[c.plan_integrator]
+        return pm
 
     # -- planning ---------------------------------------------------------------------------------
     def noise(self, nu: int) -> np.ndarray:
@@ -147,15 +180,16 @@ class MPPIExpert:
         raw = env.unwrapped
         self._bind(raw)
         c, m, fs = self.config, self._model, self._fs
-        mujoco.mj_getState(m, raw.data, self._s0, STATE_SPEC)
-        warm = raw.data.qacc_warmstart.copy()[None]
+        mujoco.mj_getState(raw.model, raw.data, self._s0, STATE_SPEC)
+        qacc_warm = raw.data.qacc_warmstart.copy()[None]
         qpos0 = raw.data.qpos.copy()
         q = slice(1, 1 + m.nq)  # qpos inside a FULLPHYSICS state (after time)
-        for _ in range(c.iterations):
+        warm = self.steps >= c.cold_steps and c.warm_iterations > 0
+        for _ in range(c.warm_iterations if warm else c.iterations):
             actions = np.clip(self.plan[None] + self.noise(m.nu), -1.0, 1.0)  # (N, H, nu)
             actions[0] = self.plan
             ctrl = np.repeat(actions, fs, axis=1)  # (N, H * fs, nu): zero-order hold
-            rollout.rollout(m, self._data, self._s0[None], ctrl, initial_warmstart=warm,
+            rollout.rollout(m, self._data, self._s0[None], ctrl, initial_warmstart=qacc_warm,
                             state=self._states)
             qpos = self._states[:, fs - 1::fs, q]  # (N, H, nq) after each control step
             ret = self.score(raw, qpos0, qpos, actions)
@@ -165,5 +199,6 @@ class MPPIExpert:
             self.plan = np.tensordot(w, actions, axes=1)  # (H, nu)
         action = np.clip(self.plan[0], -1.0, 1.0).copy()
         self.plan = np.concatenate([self.plan[1:], self.plan[-1:]], axis=0)  # warm start
+        self.steps += 1
         return action
 

@@ -55,10 +55,29 @@ class Suite:
     task_names: list[str]
     train_tasks: list[str]
     test_tasks: list[str]
+
     post_success_steps: int = 0
     """expert steps recorded after an episode's first success (0: the episode ends there)"""
     dataset_version: int = 0
     """bumped whenever the experts or the recording change, so cached datasets are not reused"""
+
+    metric: str = "success"
+    """What evaluation reports: "success" (Meta-World: info["success"] reached within the horizon;
+    datasets keep successful episodes) or "return" (locomotion: no success signal, so datasets keep
+    every episode and evaluation reports returns)."""
+    tracks_velocity: bool = False
+    """Cheetah-Vel: evaluation also reports the achieved forward velocity against the instructed one."""
+    expert_name: str = "metaworld-scripted"
+    """Recorded as the Minari dataset's algorithm name."""
+    default_episodes: int = 40
+    """Expert episodes per task when a collection does not say (tenet-collect)."""
+    default_dart: float = 0.0
+    """DART noise std on executed actions when a collection does not say (tenet-collect)."""
+
+    @property
+    def keeps_failed_episodes(self) -> bool:
+        """Return-only suites train on every episode: there is no success to filter by."""
+        return self.metric != "success"
 
     # -- validation -------------------------------------------------------------------------
     def check_task(self, name: str) -> None:
@@ -120,6 +139,7 @@ class Suite:
             "n_tasks": len(self.task_names),
             "n_train_tasks": len(self.train_tasks),
             "n_test_tasks": len(self.test_tasks),
+            "metric": self.metric,
         }
 
     def __repr__(self) -> str:

@@ -44,6 +44,7 @@ the metric is the return (and for Cheetah-Vel the achieved velocity, mean over t
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -79,6 +80,9 @@ DIRECTIONS = (1, -1)  # Prompt-DT gen_env: cheetah_dir-0 -> +1, cheetah_dir-1 ->
 ANT_N_DIRECTIONS = 50
 ANT_DIRECTIONS_DEG = tuple(360.0 * k / ANT_N_DIRECTIONS for k in range(ANT_N_DIRECTIONS))
 ANT_TEST_INDICES = (6, 17, 23, 30, 41)
+
+_SPEED = re.compile(r"(\d+(?:\.\d+)?|\.\d+)\s*(?:m/s|m s\^?-1|met(?:er|re)s?\s+(?:per|a|each)\s+second)",
+                    re.IGNORECASE)
 
 _ASSETS = Path(gym.__file__).resolve().parent / "envs" / "mujoco" / "assets"
 
@@ -489,6 +493,10 @@ class LocomotionSuite(Suite):
     max_steps = MAX_STEPS
     env_class: type[_LocomotionEnv]
     descriptions_file: str
+    metric = "return"  # no success signal: datasets keep every episode, evaluation reports returns
+    expert_name = "mppi"
+    default_episodes = 20  # DESIGN.md 4: cloning MPPI data needs 20-30 trajectories per task ...
+    default_dart = 0.2  # ... and DART noise on the executed actions (labels stay clean)
 
     def __init__(self, name: str, goals: list[float], task_names: list[str], test_indices: tuple[int, ...]):
         self.name = name
@@ -566,8 +574,20 @@ class CheetahVelSuite(LocomotionSuite):
         names = [self.task_name(v) for v in VEL_TARGETS]
         super().__init__("cheetah-vel", list(VEL_TARGETS), names, VEL_TEST_INDICES)
 
+    tracks_velocity = True
+    velocity_key = "x_velocity"  # the env's info entry holding the step's forward velocity
+
     def task_name(self, goal: float) -> str:
         return f"vel-{format_velocity(goal)}"
+
+    def instructed_velocity(self, sentence: str) -> float | None:
+        """The one speed a sentence names ("... 3.5 m/s", "2 metres per second"), else None.
+
+        Used to score a free-form instruction against what it asked for rather than against the
+        env's target (they differ for an out-of-distribution instruction on an in-range task).
+        """
+        found = {float(m) for m in _SPEED.findall(sentence)}
+        return found.pop() if len(found) == 1 else None
 
     def placeholders(self, goal: float) -> dict[str, str]:
         return {"v": format_velocity(goal)}
