@@ -45,26 +45,35 @@ add_test(NAME kernels_f32_O2_O3_bit_identical
          COMMAND ${CMAKE_COMMAND} -DA=$<TARGET_FILE:test_kernels_f32_O2> -DB=$<TARGET_FILE:test_kernels_f32_O3>
                  -P ${RUNTIME_DIR}/tests/compare_digests.cmake)
 
-# int8: the same test source as the portable loop (O2, O3) and as the SXTB16/SMLAD loop on host
-# emulations of the instructions (TENET_S8_EMULATE_DSP); all three must print the same digest.
-foreach(variant O2 O3 dsp_emulated)
+# int8: one test source, built as every kernel path; all must print the same digest.
+#   O2            the portable loop (-DTENET_S8_NO_SIMD), -O2
+#   O3            this build's flags at -O3 (with TENET_NATIVE: the host's SIMD path)
+#   native        -O3 -march=native whatever TENET_NATIVE says: on x86 with AVX-512 VNNI the
+#                 vpdpbusd intrinsics (the test prints the path it ran)
+#   dsp_emulated  the SXTB16/SMLAD loop on host emulations of the instructions (TENET_S8_EMULATE_DSP)
+foreach(variant O2 O3 native dsp_emulated)
   add_executable(test_kernels_s8_${variant} ${RUNTIME_DIR}/tests/test_kernels_s8.c)
   target_include_directories(test_kernels_s8_${variant} PRIVATE ${RUNTIME_DIR})
   if(variant STREQUAL "dsp_emulated")
     target_compile_options(test_kernels_s8_${variant} PRIVATE -O2 ${TENET_WARN} ${TENET_FP})
     target_compile_definitions(test_kernels_s8_${variant} PRIVATE TENET_S8_EMULATE_DSP)
+  elseif(variant STREQUAL "O2")
+    target_compile_options(test_kernels_s8_${variant} PRIVATE -O2 ${TENET_WARN} ${TENET_FP})
+    target_compile_definitions(test_kernels_s8_${variant} PRIVATE TENET_S8_NO_SIMD)
+  elseif(variant STREQUAL "native")
+    target_compile_options(test_kernels_s8_${variant} PRIVATE -O3 ${TENET_WARN} -ffp-contract=off -fno-fast-math
+                           -march=native)
   else()
     target_compile_options(test_kernels_s8_${variant} PRIVATE -${variant} ${TENET_WARN} ${TENET_FP})
   endif()
   add_test(NAME kernels_s8_${variant} COMMAND test_kernels_s8_${variant})
   set_tests_properties(kernels_s8_${variant} PROPERTIES PASS_REGULAR_EXPRESSION "TENET KERNEL TESTS PASSED")
 endforeach()
-add_test(NAME kernels_s8_O2_O3_bit_identical
-         COMMAND ${CMAKE_COMMAND} -DA=$<TARGET_FILE:test_kernels_s8_O2> -DB=$<TARGET_FILE:test_kernels_s8_O3>
-                 -P ${RUNTIME_DIR}/tests/compare_digests.cmake)
-add_test(NAME kernels_s8_portable_dsp_bit_identical
-         COMMAND ${CMAKE_COMMAND} -DA=$<TARGET_FILE:test_kernels_s8_O2> -DB=$<TARGET_FILE:test_kernels_s8_dsp_emulated>
-                 -P ${RUNTIME_DIR}/tests/compare_digests.cmake)
+foreach(other O3 native dsp_emulated)
+  add_test(NAME kernels_s8_portable_${other}_bit_identical
+           COMMAND ${CMAKE_COMMAND} -DA=$<TARGET_FILE:test_kernels_s8_O2> -DB=$<TARGET_FILE:test_kernels_s8_${other}>
+                   -P ${RUNTIME_DIR}/tests/compare_digests.cmake)
+endforeach()
 
 # ---- host harness for one generated header ------------------------------------------------
 if(TENET_POLICY_HEADER)

@@ -6,7 +6,8 @@ C header and this module agree bit for bit (tests/test_int8.py checks it through
 
 Scheme (TFLM/CMSIS-NN symmetric int8, every zero point 0):
   * weights: per output channel, scale s_w[o] = max|W[o, :]| / 127, q = clip(rint(W / s_w), ±127);
-    rows zero-padded to a multiple of 4 inputs (the SMLAD loop reads four weights per word);
+    rows zero-padded to a multiple of 4 inputs (the SMLAD loop reads four weights per word) and
+    emitted in the interleaved layout of tenet_s8.h (`interleaved`; QuantLayer.w stays (out, row));
   * activations: per tensor. The input scale s_x = max|normalised calibration obs| / 127, the
     normaliser folded into one float32 multiplier per input, mul = 1 / (std * s_x); hidden scales
     s_h = max(ReLU output over the calibration states) / 127, values in [0, 127];
@@ -40,7 +41,6 @@ from tenet.errors import TenetError
 CALIBRATION_EPISODES = 4  # expert episodes of the instructed task (reach-v3: ~170 states)
 CALIBRATION_SEED = 0
 ROW_ALIGN = 4  # weight rows padded to a multiple of 4 inputs (one 32-bit word per SMLAD pair)
-HOST_XS = 1024  # TENET_S8_XS in runtime_c/tenet_s8.h: int16 input copy of the 64-bit host loop
 QMAX = 127
 INT32_MAX = 2**31 - 1
 ROUNDING_RULE = ("requantise: y = acc <= 0 ? 0 : min(127, (acc * mult + 2^(shift-1)) >> shift), "
@@ -49,6 +49,15 @@ ROUNDING_RULE = ("requantise: y = acc <= 0 ? 0 : min(127, (acc * mult + 2^(shift
 
 def padded(n: int) -> int:
     return (n + ROW_ALIGN - 1) // ROW_ALIGN * ROW_ALIGN
+
+
+def interleaved(w: np.ndarray) -> np.ndarray:
+    """(n_out, row) weights -> the header's flat INTERLEAVED LAYOUT (runtime_c/tenet_s8.h), an
+    array (row/4, n_out, 4): W[o][i] at 4*n_out*(i//4) + 4*o + i%4. One group of 4 inputs for
+    16 consecutive outputs is then one 64-byte vector for vpdpbusd, and one output's weights
+    are 32-bit words (one SMLAD pair each) 4*n_out bytes apart."""
+    n_out, row = w.shape
+    return np.ascontiguousarray(w.reshape(n_out, row // ROW_ALIGN, ROW_ALIGN).transpose(1, 0, 2)).reshape(-1)
 
 
 @dataclass(frozen=True)
@@ -333,7 +342,8 @@ def task_context(q: QuantizedPolicy, index: int) -> dict:
 
     layers = []
     for k, l in enumerate(q.layers):
-        d = {"weights": c_int_array(l.w, row=l.row), "bias": c_int_array(l.b, per_line=8)}
+        d = {"weights": c_int_array(interleaved(l.w), row=ROW_ALIGN * l.n_out, row_label="group"),
+             "bias": c_int_array(l.b, per_line=8)}
         if l.relu:
             d["mult"] = c_int_array(l.mult, per_line=8)
             d["shift"] = c_int_array(l.shift, per_line=16, suffix="u")
@@ -393,7 +403,6 @@ def int8_context(qs: list[QuantizedPolicy], ctx: dict) -> dict:
         scratch_words=max_row // 2,
         stack_bytes=int8_stack,
         stack_dsp_bytes=int8_stack + 4 * (max_row // 2),
-        host_stack_bytes=2 * HOST_XS,
         rounding_rule=ROUNDING_RULE,
         calibration_episodes=CALIBRATION_EPISODES,
         calibration_seed=CALIBRATION_SEED,

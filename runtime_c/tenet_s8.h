@@ -7,12 +7,14 @@
  * bit for bit (tests/test_int8.py).
  *
  * QUANTISATION SCHEME (TFLM/CMSIS-NN "symmetric int8", zero points all 0)
- *   weights      int8 in [-127, 127], one scale per output channel, stored row-major (out, in)
- *                with each row padded with zeros to `row` = a multiple of 4 inputs;
+ *   weights      int8 in [-127, 127], one scale per output channel; each row (the inputs of one
+ *                output) padded with zeros to `row` = a multiple of 4 inputs, and stored in the
+ *                INTERLEAVED LAYOUT below;
  *   biases       int32, at scale (input scale * weight scale of the channel);
  *   activations  int8, one scale per tensor; the input in [-127, 127], hidden layers in
  *                [0, 127] (ReLU is the clamp at 0);
- *   accumulation int32 (the exporter proves |acc| < 2^31 for every possible input);
+ *   accumulation int32 (the exporter proves |b| + 127 * sum_i |w[o][i]| < 2^31 for every
+ *                channel, so no partial sum of any input, in any order, can overflow);
  *   requantise   ONE rounding rule, round half up, one 64-bit product and one shift:
  *                    y = acc <= 0 ? 0 : min(127, (acc * mult + 2^(shift-1)) >> shift)
  *                mult in [1, 2^31 - 1], shift in [1, 62]; acc * mult + 2^(shift-1) < 2^63, and
@@ -21,10 +23,20 @@
  *   input        x = clamp(round_half_away((v - mean) * mul), -127, 127) in float32, in this
  *                order: v = obs if finite else mean; t = v - mean; t = t * mul; clamp t to
  *                [-127, 127]; r = (int32)t (truncation); f = t - (float)r (exact);
- *                r += (f >= 0.5) - (f <= -0.5). mul = 1 / (std * input_scale), float32.
+ *                r += (f >= 0.5) - (f <= -0.5). mul = 1 / (std * input scale), float32 (one
+ *                input scale per observation entry: the normaliser and the scale are folded
+ *                into mul).
  *   output       act = clip((float)acc * scale, -1, 1), scale = input scale * weight scale.
  *   Only the input and output steps use floats; the hidden layers are integer-only, so the
  *   same code runs on cores without an FPU (soft-float only for 39 inputs and 4 outputs).
+ *
+ * INTERLEAVED LAYOUT (one layout for every path)
+ *   The weights are an array (row / 4, n_out, 4): for each group of four inputs, the four
+ *   weights of output 0, then of output 1, ...:
+ *       W[o][i] = w[4 * n_out * g + 4 * o + j],   i = 4 g + j.
+ *   So one group of 16 consecutive outputs is one vector of 64 bytes for x86 vpdpbusd (16
+ *   outputs x 4 inputs per instruction), and one output's weights are 32-bit words 4 * n_out
+ *   bytes apart (the SMLAD loop reads one word per four inputs).
  *
  * BUILD-TIME PATHS (one signature, chosen by the preprocessor, bit-identical results)
  *   __ARM_FEATURE_DSP (Cortex-M4/M7/M33 with DSP), gcc/clang, little-endian: SXTB16 + SMLAD
@@ -32,14 +44,17 @@
  *   TENET_S8_EMULATE_DSP: the same DSP loop with portable C emulations of SXTB16/SMLAD
  *       (the host test of the DSP loop);
  *   TENET_S8_NO_DSP: force the portable loop even where the DSP extension exists;
- *   otherwise, on 64-bit hosts (UINTPTR_MAX > 2^32 - 1; TENET_S8_FORCE_WIDE / TENET_S8_NO_WIDE
- *       override): the host loop, the same rows as dot products in the forms compilers turn
- *       into SIMD multiply-adds -- int16 input x int8 weight (vpmaddwd / vpdpwssd), and on x86
- *       with VNNI (__AVX512VNNI__ / __AVXVNNI__) unsigned-byte input x int8 weight (vpdpbusd)
- *       for inputs that are all >= 0; stack: 2 KB of int16 input copy;
- *   otherwise (MCUs without DSP): the portable loop, tenet_dot_s8_ref per output.
- *   Every path sums the same exact integer products, so every path gives the same bits; the
- *   weight layout is the same for all of them.
+ *   x86 with AVX-512 F/BW/VL/VNNI (gcc/clang, e.g. -march=native on Ice Lake or later, Zen 4):
+ *       compiler intrinsics (<immintrin.h>, the compiler's own header, included only then):
+ *       vpdpbusd, 64 multiply-accumulates per instruction, eight vectors of 16 outputs at a
+ *       time. It multiplies unsigned by signed bytes: an input >= 0 (after a ReLU) is the
+ *       unsigned operand; a signed input (the first layer) is the signed operand and the weights
+ *       the unsigned one as w + 128 (w ^ 0x80), and 128 * sum_i x[i] is subtracted.
+ *       Requantisation, input quantisation and dequantisation run 16 lanes at a time; stack:
+ *       512 bytes of sums. TENET_S8_NO_SIMD avoids this path;
+ *   otherwise: the portable loop, tenet_dot_s8_ref per output.
+ *   Every path sums the same exact integer products (int32 wrap-around of intermediate sums
+ *   cancels exactly: the final sum is in range), so every path gives the same bits.
  */
 #ifndef TENET_S8_H
 #define TENET_S8_H
@@ -62,10 +77,12 @@
 #else
 #define TENET_S8_DSP 0 /* portable loop */
 #endif
-#if !TENET_S8_DSP && !defined(TENET_S8_NO_WIDE) && (defined(TENET_S8_FORCE_WIDE) || UINTPTR_MAX > 0xffffffffu)
-#define TENET_S8_WIDE 1 /* 64-bit hosts: the int16 dot-product loop (below) */
+#if !TENET_S8_DSP && !defined(TENET_S8_NO_SIMD) && (defined(__GNUC__) || defined(__clang__)) && \
+    defined(__AVX512F__) && defined(__AVX512BW__) && defined(__AVX512VL__) && defined(__AVX512VNNI__)
+#define TENET_S8_AVX512 1 /* x86 AVX-512 VNNI intrinsics */
+#include <immintrin.h>
 #else
-#define TENET_S8_WIDE 0
+#define TENET_S8_AVX512 0
 #endif
 
 /* C99 compile-time checks: binary32 floats, two's-complement fixed-width integers. */
@@ -87,6 +104,27 @@ static inline void tenet_quantize_input_s8(const float *TENET_S8_RESTRICT obs,
                                            int8_t *TENET_S8_RESTRICT x)
 {
     size_t k;
+#if TENET_S8_AVX512
+    /* the same float32 operations 16 lanes at a time (min/max = the clamp: t is never NaN) */
+    const __m512i exp_bits = _mm512_set1_epi32(0x7f800000);
+    const __m512i one = _mm512_set1_epi32(1);
+    for (k = 0; k < n; k += 16u) {
+        const __mmask16 m = n - k >= 16u ? (__mmask16)0xffffu : (__mmask16)((1u << (n - k)) - 1u);
+        const __m512 o = _mm512_maskz_loadu_ps(m, obs + k);
+        const __m512 mu = _mm512_maskz_loadu_ps(m, mean + k);
+        const __mmask16 finite = _mm512_cmpneq_epi32_mask(_mm512_and_si512(_mm512_castps_si512(o), exp_bits), exp_bits);
+        __m512 t = _mm512_sub_ps(_mm512_mask_blend_ps(finite, mu, o), mu);
+        __m512 f;
+        __m512i r;
+        t = _mm512_mul_ps(t, _mm512_maskz_loadu_ps(m, mul + k));
+        t = _mm512_min_ps(_mm512_max_ps(t, _mm512_set1_ps(-127.0f)), _mm512_set1_ps(127.0f));
+        r = _mm512_cvttps_epi32(t);
+        f = _mm512_sub_ps(t, _mm512_cvtepi32_ps(r));
+        r = _mm512_mask_add_epi32(r, _mm512_cmp_ps_mask(f, _mm512_set1_ps(0.5f), _CMP_GE_OQ), r, one);
+        r = _mm512_mask_sub_epi32(r, _mm512_cmp_ps_mask(f, _mm512_set1_ps(-0.5f), _CMP_LE_OQ), r, one);
+        _mm512_mask_cvtepi32_storeu_epi8(x + k, m, r);
+    }
+#else
     for (k = 0; k < n; ++k) {
         const float v = tenet_s8_isfinite(obs[k]) ? obs[k] : mean[k];
         float t = v - mean[k];
@@ -99,36 +137,34 @@ static inline void tenet_quantize_input_s8(const float *TENET_S8_RESTRICT obs,
         r += (f >= 0.5f) - (f <= -0.5f);
         x[k] = (int8_t)r;
     }
+#endif
 }
 
 /* The requantisation rule (see above): acc -> int8 in [0, 127]. shift in [1, 62]. */
 static inline int8_t tenet_requant_relu_s8(int32_t acc, int32_t mult, uint32_t shift)
 {
-#if TENET_S8_WIDE
-    /* hosts: no branch (about half the signs are unpredictable); acc <= 0 becomes 0, and
-     * (0 * mult + 2^(shift-1)) >> shift = 0 is the ReLU */
-    const int64_t pos = acc > 0 ? (int64_t)acc : 0;
-    const int64_t v = (pos * (int64_t)mult + ((int64_t)1 << (shift - 1u))) >> shift;
-#else
-    /* MCUs: skip the 64-bit product for the outputs the ReLU zeroes */
     int64_t v;
-    if (acc <= 0) {
+    if (acc <= 0) { /* MCUs: skip the 64-bit product for the outputs the ReLU zeroes */
         return 0;
     }
     v = ((int64_t)acc * (int64_t)mult + ((int64_t)1 << (shift - 1u))) >> shift;
-#endif
     return (int8_t)(v > 127 ? 127 : v);
 }
 
-/* Reference dot product, the specification: b + sum_i x[i] * w[i], i ascending, int32.
- * (Integer sums without overflow do not depend on the order: every path gives these bits.) */
-static inline int32_t tenet_dot_s8_ref(const int8_t *TENET_S8_RESTRICT x, const int8_t *TENET_S8_RESTRICT w,
-                                       size_t n, int32_t b)
+/* Reference dot product, the specification: b + sum_i x[i] * W[o][i], i ascending, int32, for
+ * the output whose first weight word is at wo = w + 4 * o, the next ones `step` = 4 * n_out
+ * bytes apart (INTERLEAVED LAYOUT). Integer sums without overflow do not depend on the order: every path gives
+ * these bits. */
+static inline int32_t tenet_dot_s8_ref(const int8_t *TENET_S8_RESTRICT x, const int8_t *TENET_S8_RESTRICT wo,
+                                       size_t row, size_t step, int32_t b)
 {
     int32_t acc = b;
-    size_t i;
-    for (i = 0; i < n; ++i) {
-        acc += (int32_t)x[i] * (int32_t)w[i];
+    size_t g;
+    for (g = 0; g < row; g += 4u, wo += step) {
+        acc += (int32_t)x[g] * (int32_t)wo[0];
+        acc += (int32_t)x[g + 1u] * (int32_t)wo[1];
+        acc += (int32_t)x[g + 2u] * (int32_t)wo[2];
+        acc += (int32_t)x[g + 3u] * (int32_t)wo[3];
     }
     return acc;
 }
@@ -195,110 +231,198 @@ static inline void tenet_s8_pack_pairs(const int8_t *TENET_S8_RESTRICT x, size_t
     }
 }
 
-/* b + sum over one padded weight row: four multiply-accumulates per weight word, eight per
- * loop iteration. */
-static inline int32_t tenet_dot_s8_dsp(const uint32_t *TENET_S8_RESTRICT xw, const int8_t *TENET_S8_RESTRICT w,
-                                       size_t row, int32_t b)
+/* b + sum over one output's weights (tenet_dot_s8_ref on packed inputs): four
+ * multiply-accumulates per weight word, eight per loop iteration. */
+static inline int32_t tenet_dot_s8_dsp(const uint32_t *TENET_S8_RESTRICT xw, const int8_t *TENET_S8_RESTRICT wo,
+                                       size_t row, size_t step, int32_t b)
 {
     int32_t acc = b;
-    size_t g = 0;
+    const uint32_t *TENET_S8_RESTRICT end = xw + row / 8u * 4u;
     uint32_t w0, w1;
-    for (; g + 8 <= row; g += 8) {
-        __builtin_memcpy(&w0, w + g, 4);
-        __builtin_memcpy(&w1, w + g + 4, 4);
-        acc = tenet_s8_smlad(xw[g / 2], tenet_s8_sxtb16(w0), acc);
-        acc = tenet_s8_smlad(xw[g / 2 + 1], tenet_s8_sxtb16_ror8(w0), acc);
-        acc = tenet_s8_smlad(xw[g / 2 + 2], tenet_s8_sxtb16(w1), acc);
-        acc = tenet_s8_smlad(xw[g / 2 + 3], tenet_s8_sxtb16_ror8(w1), acc);
+    for (; xw != end; xw += 4, wo += 2u * step) {
+        __builtin_memcpy(&w0, wo, 4);
+        __builtin_memcpy(&w1, wo + step, 4);
+        acc = tenet_s8_smlad(xw[0], tenet_s8_sxtb16(w0), acc);
+        acc = tenet_s8_smlad(xw[1], tenet_s8_sxtb16_ror8(w0), acc);
+        acc = tenet_s8_smlad(xw[2], tenet_s8_sxtb16(w1), acc);
+        acc = tenet_s8_smlad(xw[3], tenet_s8_sxtb16_ror8(w1), acc);
     }
-    if (g < row) { /* row % 8 == 4 */
-        __builtin_memcpy(&w0, w + g, 4);
-        acc = tenet_s8_smlad(xw[g / 2], tenet_s8_sxtb16(w0), acc);
-        acc = tenet_s8_smlad(xw[g / 2 + 1], tenet_s8_sxtb16_ror8(w0), acc);
+    if (row % 8u) { /* row % 8 == 4 */
+        __builtin_memcpy(&w0, wo, 4);
+        acc = tenet_s8_smlad(xw[0], tenet_s8_sxtb16(w0), acc);
+        acc = tenet_s8_smlad(xw[1], tenet_s8_sxtb16_ror8(w0), acc);
     }
     return acc;
 }
 #endif
 
-#if TENET_S8_WIDE
-/* Host loop. gcc maps an int8 x int8 dot product to per-product widening (vpmovsxbw, vpmullw,
- * vpmovsxwd), but an int16 x int8 one to vpmaddwd (AVX2) / vpdpwssd (AVX-VNNI), 16 to 32
- * multiply-accumulates per instruction. So the layer's input is widened once to int16 (xs,
- * TENET_S8_XS entries on the stack) and every row is a dot product with it. xs is zero-padded
- * to `span`, a multiple of 16 (one vector of int16), and the dot products of all outputs but
- * the last few run over `span` entries: the extra weights they read are the first ones of the
- * next row and meet zeros, so the sums are exact and the loop has no scalar tail (the 39-input
- * layer would otherwise spend more time in its 8-entry tail than in its vector body). */
-#define TENET_S8_XS 1024
-
-/* xs[i] = x[i] for i < row, 0 for row <= i < span. */
-static inline void tenet_s8_widen(const int8_t *TENET_S8_RESTRICT x, size_t row, size_t span,
-                                  int16_t *TENET_S8_RESTRICT xs)
+#if TENET_S8_AVX512
+/* Mask of the first n (<= 16) 32-bit lanes, and of the first n (<= 64) bytes. */
+static inline __mmask16 tenet_s8_lanes(size_t n)
 {
-    size_t i;
-    for (i = 0; i < row; ++i) {
-        xs[i] = x[i];
-    }
-    for (; i < span; ++i) {
-        xs[i] = 0;
-    }
+    return (__mmask16)((1u << n) - 1u);
+}
+static inline __mmask64 tenet_s8_bytes(size_t n)
+{
+    return n >= 64u ? ~(__mmask64)0 : (((__mmask64)1 << n) - 1u);
 }
 
-/* b + sum_{i < n} xs[i] * w[i], i ascending, int32 (tenet_dot_s8_ref with an int16 input). */
-static inline int32_t tenet_dot_s8_wide(const int16_t *TENET_S8_RESTRICT xs, const int8_t *TENET_S8_RESTRICT w,
-                                        size_t n, int32_t b)
+/* 1 if some x[i] < 0 (i < n). */
+static inline int tenet_s8_any_negative(const int8_t *TENET_S8_RESTRICT x, size_t n)
 {
-    int32_t acc = b;
+    __mmask64 neg = 0;
     size_t i;
-    for (i = 0; i < n; ++i) {
-        acc += (int32_t)xs[i] * (int32_t)w[i];
+    for (i = 0; i < n; i += 64u) {
+        neg |= _mm512_movepi8_mask(_mm512_maskz_loadu_epi8(tenet_s8_bytes(n - i), x + i));
     }
-    return acc;
+    return neg != 0;
 }
 
-#if defined(__AVX512VNNI__) || defined(__AVXVNNI__)
-/* x86 with VNNI: an unsigned-byte x signed-byte dot product is one vpdpbusd per 32 to 64
- * products, no widening at all; used for layers whose inputs are all >= 0 (every layer after
- * a ReLU), where reading the int8 input as unsigned bytes gives the same values. */
-#define TENET_S8_VNNI 1
-static inline int32_t tenet_dot_s8_u8(const unsigned char *TENET_S8_RESTRICT xu, const int8_t *TENET_S8_RESTRICT w,
-                                      size_t n, int32_t b)
+/* The four bytes x[0..3] in every 32-bit lane. */
+static inline __m512i tenet_s8_bcast4(const int8_t *TENET_S8_RESTRICT x)
 {
-    int32_t acc = b;
-    size_t i;
-    for (i = 0; i < n; ++i) {
-        acc += (int32_t)xu[i] * (int32_t)w[i];
-    }
-    return acc;
+    int32_t v;
+    __builtin_memcpy(&v, x, 4);
+    return _mm512_set1_epi32(v);
 }
 
-/* 1 if every x[i] >= 0. */
-static inline int tenet_s8_nonneg(const int8_t *TENET_S8_RESTRICT x, size_t n)
+/* Every lane: 128 * sum_i x[i] (mod 2^32), what a signed-input sum subtracts (see below). */
+static inline __m512i tenet_s8_signed_offset(const int8_t *TENET_S8_RESTRICT x, size_t row)
 {
-    int neg = 0;
+    __m512i s = _mm512_setzero_si512();
     size_t i;
-    for (i = 0; i < n; ++i) {
-        neg |= x[i] < 0;
+    for (i = 0; i < row; i += 64u) {
+        s = _mm512_dpbusd_epi32(s, _mm512_set1_epi8(1), _mm512_maskz_loadu_epi8(tenet_s8_bytes(row - i), x + i));
     }
-    return !neg;
+    return _mm512_slli_epi32(_mm512_set1_epi32(_mm512_reduce_add_epi32(s)), 7);
 }
-#else
-#define TENET_S8_VNNI 0
+
+/* The sums of 128 consecutive outputs (eight vectors of 16 lanes) whose weights start at w0 =
+ * w + 4 * start, groups gstep = 4 * n_out bytes apart: a[v] lane r += sum_i x[i] W[start+16v+r][i].
+ * A signed x is vpdpbusd's signed operand and the weights, read as w ^ 0x80 = w + 128, its
+ * unsigned one: the sum gains 128 * sum_i x[i], which the caller took off a[] already.
+ * Intermediate int32 sums may wrap around; the final one is exact (it is in range). */
+static inline void tenet_s8_dots128(const int8_t *TENET_S8_RESTRICT x, size_t row,
+                                    const int8_t *TENET_S8_RESTRICT w0, size_t gstep, int negative,
+                                    __m512i *TENET_S8_RESTRICT a)
+{
+    __m512i a0 = a[0], a1 = a[1], a2 = a[2], a3 = a[3], a4 = a[4], a5 = a[5], a6 = a[6], a7 = a[7];
+    const int8_t *TENET_S8_RESTRICT p = w0;
+    size_t g;
+    if (negative) {
+        const __m512i flip = _mm512_set1_epi32((int32_t)-2139062144); /* bytes 0x80 */
+        for (g = 0; g < row; g += 4u, p += gstep) {
+            const __m512i xb = tenet_s8_bcast4(x + g);
+            a0 = _mm512_dpbusd_epi32(a0, _mm512_xor_si512(_mm512_loadu_si512(p), flip), xb);
+            a1 = _mm512_dpbusd_epi32(a1, _mm512_xor_si512(_mm512_loadu_si512(p + 64), flip), xb);
+            a2 = _mm512_dpbusd_epi32(a2, _mm512_xor_si512(_mm512_loadu_si512(p + 128), flip), xb);
+            a3 = _mm512_dpbusd_epi32(a3, _mm512_xor_si512(_mm512_loadu_si512(p + 192), flip), xb);
+            a4 = _mm512_dpbusd_epi32(a4, _mm512_xor_si512(_mm512_loadu_si512(p + 256), flip), xb);
+            a5 = _mm512_dpbusd_epi32(a5, _mm512_xor_si512(_mm512_loadu_si512(p + 320), flip), xb);
+            a6 = _mm512_dpbusd_epi32(a6, _mm512_xor_si512(_mm512_loadu_si512(p + 384), flip), xb);
+            a7 = _mm512_dpbusd_epi32(a7, _mm512_xor_si512(_mm512_loadu_si512(p + 448), flip), xb);
+        }
+    } else {
+        for (g = 0; g < row; g += 4u, p += gstep) {
+            const __m512i xb = tenet_s8_bcast4(x + g);
+            a0 = _mm512_dpbusd_epi32(a0, xb, _mm512_loadu_si512(p));
+            a1 = _mm512_dpbusd_epi32(a1, xb, _mm512_loadu_si512(p + 64));
+            a2 = _mm512_dpbusd_epi32(a2, xb, _mm512_loadu_si512(p + 128));
+            a3 = _mm512_dpbusd_epi32(a3, xb, _mm512_loadu_si512(p + 192));
+            a4 = _mm512_dpbusd_epi32(a4, xb, _mm512_loadu_si512(p + 256));
+            a5 = _mm512_dpbusd_epi32(a5, xb, _mm512_loadu_si512(p + 320));
+            a6 = _mm512_dpbusd_epi32(a6, xb, _mm512_loadu_si512(p + 384));
+            a7 = _mm512_dpbusd_epi32(a7, xb, _mm512_loadu_si512(p + 448));
+        }
+    }
+    a[0] = a0; a[1] = a1; a[2] = a2; a[3] = a3; a[4] = a4; a[5] = a5; a[6] = a6; a[7] = a7;
+}
+
+/* The same for nb <= 16 outputs (one vector, masked loads), four chains over the groups. */
+static inline __m512i tenet_s8_dots16(const int8_t *TENET_S8_RESTRICT x, size_t row,
+                                      const int8_t *TENET_S8_RESTRICT p, size_t gstep, size_t nb, int negative,
+                                      __m512i acc)
+{
+    const __mmask64 m = tenet_s8_bytes(4u * nb);
+    const __m512i flip = negative ? _mm512_set1_epi32((int32_t)-2139062144) : _mm512_setzero_si512();
+    __m512i a1 = _mm512_setzero_si512(), a2 = a1, a3 = a1;
+    size_t g = 0;
+    if (negative) {
+        for (; g + 16u <= row; g += 16u, p += 4u * gstep) {
+            acc = _mm512_dpbusd_epi32(acc, _mm512_xor_si512(_mm512_maskz_loadu_epi8(m, p), flip), tenet_s8_bcast4(x + g));
+            a1 = _mm512_dpbusd_epi32(a1, _mm512_xor_si512(_mm512_maskz_loadu_epi8(m, p + gstep), flip), tenet_s8_bcast4(x + g + 4u));
+            a2 = _mm512_dpbusd_epi32(a2, _mm512_xor_si512(_mm512_maskz_loadu_epi8(m, p + 2u * gstep), flip), tenet_s8_bcast4(x + g + 8u));
+            a3 = _mm512_dpbusd_epi32(a3, _mm512_xor_si512(_mm512_maskz_loadu_epi8(m, p + 3u * gstep), flip), tenet_s8_bcast4(x + g + 12u));
+        }
+        for (; g < row; g += 4u, p += gstep) {
+            acc = _mm512_dpbusd_epi32(acc, _mm512_xor_si512(_mm512_maskz_loadu_epi8(m, p), flip), tenet_s8_bcast4(x + g));
+        }
+    } else {
+        for (; g + 16u <= row; g += 16u, p += 4u * gstep) {
+            acc = _mm512_dpbusd_epi32(acc, tenet_s8_bcast4(x + g), _mm512_maskz_loadu_epi8(m, p));
+            a1 = _mm512_dpbusd_epi32(a1, tenet_s8_bcast4(x + g + 4u), _mm512_maskz_loadu_epi8(m, p + gstep));
+            a2 = _mm512_dpbusd_epi32(a2, tenet_s8_bcast4(x + g + 8u), _mm512_maskz_loadu_epi8(m, p + 2u * gstep));
+            a3 = _mm512_dpbusd_epi32(a3, tenet_s8_bcast4(x + g + 12u), _mm512_maskz_loadu_epi8(m, p + 3u * gstep));
+        }
+        for (; g < row; g += 4u, p += gstep) {
+            acc = _mm512_dpbusd_epi32(acc, tenet_s8_bcast4(x + g), _mm512_maskz_loadu_epi8(m, p));
+        }
+    }
+    return _mm512_add_epi32(_mm512_add_epi32(acc, a1), _mm512_add_epi32(a2, a3));
+}
+
+/* Sums of the (up to) 128 outputs from `start`: acc[v] lane r = b[o] + sum_i x[i] W[o][i], o =
+ * start + 16 v + r (lanes past n_out: unspecified). offset = 128 * sum_i x[i] for a signed x,
+ * else 0. Returns the number of outputs done. */
+static inline size_t tenet_s8_chunk_sums(const int8_t *TENET_S8_RESTRICT x, size_t row,
+                                         const int8_t *TENET_S8_RESTRICT w, const int32_t *TENET_S8_RESTRICT b,
+                                         size_t n_out, size_t start, int negative, __m512i offset,
+                                         __m512i *TENET_S8_RESTRICT acc)
+{
+    const size_t gstep = 4u * n_out, n = n_out - start < 128u ? n_out - start : 128u;
+    size_t v;
+    for (v = 0; 16u * v < n; ++v) {
+        const size_t nb = n - 16u * v < 16u ? n - 16u * v : 16u;
+        acc[v] = _mm512_sub_epi32(_mm512_maskz_loadu_epi32(tenet_s8_lanes(nb), b + start + 16u * v), offset);
+    }
+    if (n == 128u) {
+        tenet_s8_dots128(x, row, w + 4u * start, gstep, negative, acc);
+    } else {
+        for (v = 0; 16u * v < n; ++v) {
+            const size_t nb = n - 16u * v < 16u ? n - 16u * v : 16u;
+            acc[v] = tenet_s8_dots16(x, row, w + 4u * (start + 16u * v), gstep, nb, negative, acc[v]);
+        }
+    }
+    return n;
+}
+
+/* The requantisation rule on 16 lanes: y[r] = R(acc[r], mult[r], shift[r]) for r < nb. With
+ * p = max(acc, 0) * mult (vpmuludq: both factors are below 2^31, so unsigned 32 x 32 -> 64 is
+ * exact; even and odd lanes separately) and q = p >> (shift - 1), the rule's
+ * (p + 2^(shift-1)) >> shift equals (q + 1) >> 1 (write p = q 2^(shift-1) + r, r < 2^(shift-1)).
+ * q is clamped to 255 first (then (q + 1) >> 1 <= 128), and the store saturates to 127. */
+static inline void tenet_s8_requant16(__m512i acc, const int32_t *TENET_S8_RESTRICT mult,
+                                      const uint8_t *TENET_S8_RESTRICT shift, size_t nb,
+                                      int8_t *TENET_S8_RESTRICT y)
+{
+    const __mmask16 k = tenet_s8_lanes(nb);
+    const __m512i one = _mm512_set1_epi32(1), low = _mm512_set1_epi64(0xffffffff), q255 = _mm512_set1_epi64(255);
+    const __m512i pos = _mm512_max_epi32(acc, _mm512_setzero_si512());
+    const __m512i mu = _mm512_maskz_loadu_epi32(k, mult);
+    const __m512i s1 = _mm512_sub_epi32(_mm512_cvtepu8_epi32(_mm_maskz_loadu_epi8(k, shift)), one); /* shift - 1 */
+    __m512i qe = _mm512_srlv_epi64(_mm512_mul_epu32(pos, mu), _mm512_and_si512(s1, low));
+    __m512i qo = _mm512_srlv_epi64(_mm512_mul_epu32(_mm512_srli_epi64(pos, 32), _mm512_srli_epi64(mu, 32)),
+                                   _mm512_srli_epi64(s1, 32));
+    qe = _mm512_min_epu64(qe, q255);
+    qo = _mm512_min_epu64(qo, q255);
+    _mm512_mask_cvtsepi32_storeu_epi8(y, k, _mm512_srli_epi32(_mm512_add_epi32(_mm512_or_si512(qe, _mm512_slli_epi64(qo, 32)), one), 1));
+}
 #endif
 
-/* How many leading outputs o may read `span` weights from w + o * row without leaving the
- * (n_out, row) array: those with o * row + span <= n_out * row. */
-static inline size_t tenet_s8_span_outputs(size_t row, size_t span, size_t n_out)
-{
-    const size_t extra = (span - row + row - 1u) / row; /* rows the read-ahead reaches into */
-    return n_out > extra ? n_out - extra : 0u;
-}
-#endif
-
-/* Hidden dense layer: y[o] = requant_relu(b[o] + sum_i x[i] * w[o*row + i], mult[o], shift[o]).
+/* Hidden dense layer: y[o] = requant_relu(b[o] + sum_i x[i] * W[o][i], mult[o], shift[o]).
  * x has `row` entries (row % 4 == 0, the ones past n_in are multiplied by zero weights but
- * must be initialised); w row-major (n_out, row). scratch: row/2 words, used by the DSP path only
- * (an unused local array costs nothing in the portable build). */
+ * must be initialised); w in the INTERLEAVED LAYOUT. scratch: row/2 words, used by the DSP
+ * path only (an unused local array costs nothing elsewhere). */
 static inline void tenet_dense_relu_s8(const int8_t *TENET_S8_RESTRICT x, size_t row,
                                        const int8_t *TENET_S8_RESTRICT w,
                                        const int32_t *TENET_S8_RESTRICT b,
@@ -308,46 +432,33 @@ static inline void tenet_dense_relu_s8(const int8_t *TENET_S8_RESTRICT x, size_t
                                        int8_t *TENET_S8_RESTRICT y)
 {
     size_t o;
-#if TENET_S8_DSP
+#if TENET_S8_AVX512
+    const int negative = tenet_s8_any_negative(x, row);
+    const __m512i offset = negative ? tenet_s8_signed_offset(x, row) : _mm512_setzero_si512();
+    __m512i acc[8];
+    size_t n, v;
+    (void)scratch;
+    for (o = 0; o < n_out; o += n) {
+        n = tenet_s8_chunk_sums(x, row, w, b, n_out, o, negative, offset, acc);
+        for (v = 0; 16u * v < n; ++v) {
+            tenet_s8_requant16(acc[v], mult + o + 16u * v, shift + o + 16u * v, n - 16u * v < 16u ? n - 16u * v : 16u,
+                               y + o + 16u * v);
+        }
+    }
+#elif TENET_S8_DSP
     tenet_s8_pack_pairs(x, row, scratch);
     for (o = 0; o < n_out; ++o) {
-        y[o] = tenet_requant_relu_s8(tenet_dot_s8_dsp(scratch, w + o * row, row, b[o]), mult[o], shift[o]);
+        y[o] = tenet_requant_relu_s8(tenet_dot_s8_dsp(scratch, w + 4u * o, row, 4u * n_out, b[o]), mult[o], shift[o]);
     }
 #else
     (void)scratch;
-#if TENET_S8_WIDE
-    {
-        int16_t xs[TENET_S8_XS];
-        const size_t span = (row + 15u) / 16u * 16u;
-#if TENET_S8_VNNI
-        if (tenet_s8_nonneg(x, row)) {
-            const unsigned char *TENET_S8_RESTRICT xu = (const unsigned char *)x;
-            for (o = 0; o < n_out; ++o) {
-                y[o] = tenet_requant_relu_s8(tenet_dot_s8_u8(xu, w + o * row, row, b[o]), mult[o], shift[o]);
-            }
-            return;
-        }
-#endif
-        if (span <= TENET_S8_XS) {
-            const size_t n_span = tenet_s8_span_outputs(row, span, n_out);
-            tenet_s8_widen(x, row, span, xs);
-            for (o = 0; o < n_span; ++o) {
-                y[o] = tenet_requant_relu_s8(tenet_dot_s8_wide(xs, w + o * row, span, b[o]), mult[o], shift[o]);
-            }
-            for (; o < n_out; ++o) {
-                y[o] = tenet_requant_relu_s8(tenet_dot_s8_wide(xs, w + o * row, row, b[o]), mult[o], shift[o]);
-            }
-            return;
-        }
-    }
-#endif
     for (o = 0; o < n_out; ++o) {
-        y[o] = tenet_requant_relu_s8(tenet_dot_s8_ref(x, w + o * row, row, b[o]), mult[o], shift[o]);
+        y[o] = tenet_requant_relu_s8(tenet_dot_s8_ref(x, w + 4u * o, row, 4u * n_out, b[o]), mult[o], shift[o]);
     }
 #endif
 }
 
-/* Output dense layer: act[o] = clip((float)(b[o] + sum_i x[i] * w[o*row + i]) * scale[o], -1, 1).
+/* Output dense layer: act[o] = clip((float)(b[o] + sum_i x[i] * W[o][i]) * scale[o], -1, 1).
  * Same layout and scratch as tenet_dense_relu_s8; the result is always finite. */
 static inline void tenet_dense_out_s8(const int8_t *TENET_S8_RESTRICT x, size_t row,
                                       const int8_t *TENET_S8_RESTRICT w,
@@ -357,6 +468,22 @@ static inline void tenet_dense_out_s8(const int8_t *TENET_S8_RESTRICT x, size_t 
                                       float *TENET_S8_RESTRICT act)
 {
     size_t o;
+#if TENET_S8_AVX512
+    const int negative = tenet_s8_any_negative(x, row);
+    const __m512i offset = negative ? tenet_s8_signed_offset(x, row) : _mm512_setzero_si512();
+    __m512i sums[8];
+    size_t n, v;
+    (void)scratch;
+    for (o = 0; o < n_out; o += n) {
+        n = tenet_s8_chunk_sums(x, row, w, b, n_out, o, negative, offset, sums);
+        for (v = 0; 16u * v < n; ++v) {
+            const __mmask16 k = tenet_s8_lanes(n - 16u * v < 16u ? n - 16u * v : 16u);
+            __m512 f = _mm512_mul_ps(_mm512_cvtepi32_ps(sums[v]), _mm512_maskz_loadu_ps(k, scale + o + 16u * v));
+            f = _mm512_min_ps(_mm512_max_ps(f, _mm512_set1_ps(-1.0f)), _mm512_set1_ps(1.0f)); /* never NaN */
+            _mm512_mask_storeu_ps(act + o + 16u * v, k, f);
+        }
+    }
+#else
     int32_t acc;
     float v;
 #if TENET_S8_DSP
@@ -366,13 +493,14 @@ static inline void tenet_dense_out_s8(const int8_t *TENET_S8_RESTRICT x, size_t 
 #endif
     for (o = 0; o < n_out; ++o) {
 #if TENET_S8_DSP
-        acc = tenet_dot_s8_dsp(scratch, w + o * row, row, b[o]);
+        acc = tenet_dot_s8_dsp(scratch, w + 4u * o, row, 4u * n_out, b[o]);
 #else
-        acc = tenet_dot_s8_ref(x, w + o * row, row, b[o]);
+        acc = tenet_dot_s8_ref(x, w + 4u * o, row, 4u * n_out, b[o]);
 #endif
         v = (float)acc * scale[o];
         act[o] = v > 1.0f ? 1.0f : (v < -1.0f ? -1.0f : v);
     }
+#endif
 }
 /* TENET-KERNELS-END */
 

@@ -135,12 +135,27 @@ def check_all_bits(c: dict[str, np.ndarray], q, obs: np.ndarray, label: str) -> 
     assert not lines, f"{len(lines)} mismatches (first: {lines[:5]})"
 
 
-@pytest.mark.parametrize("defines", [(), ("-DTENET_POLICY__S8_EMULATE_DSP",)], ids=["portable", "dsp-emulated"])
+def host_has_avx512_vnni() -> bool:
+    """True if `gcc -march=native` here defines what the header's x86 SIMD path needs."""
+    out = subprocess.run(["gcc", "-march=native", "-dM", "-E", "-x", "c", "/dev/null"], capture_output=True,
+                         text=True).stdout
+    return all(f"#define {m} 1" in out for m in ("__AVX512F__", "__AVX512BW__", "__AVX512VL__", "__AVX512VNNI__"))
+
+
+@pytest.mark.parametrize("defines", [("-DTENET_POLICY__S8_NO_SIMD",), ("-DTENET_POLICY__S8_EMULATE_DSP",),
+                                     ("-march=native",)], ids=["portable", "dsp-emulated", "native"])
 def test_every_integer_matches_numpy(tmp_path, quantized, policy, defines):
+    """Every path (portable loop, DSP loop on emulated instructions, and with -march=native the
+    AVX-512 VNNI intrinsics where this CPU has them) against the numpy reference."""
     header = write_header(tmp_path, quantized)
     obs = np.concatenate([synthetic_obs(policy, 1500, 3), adversarial_obs(policy), recorded_obs()])
-    check_all_bits(run_internals(tmp_path, header, obs, defines), quantized, obs, "+".join(defines) or "portable")
+    check_all_bits(run_internals(tmp_path, header, obs, defines, opt="-O3"), quantized, obs, "+".join(defines))
     assert "TENET_POLICY__S8_DSP" in header.read_text()
+    if defines == ("-march=native",) and host_has_avx512_vnni():
+        # the SIMD path really was compiled in: its intrinsics are in the object
+        exe = tmp_path / "internals1gcc-O3"  # run_internals names it after its options
+        dis = subprocess.run(["objdump", "-d", str(exe)], capture_output=True, text=True).stdout
+        assert "vpdpbusd" in dis
 
 
 def test_cffi_actions_match_numpy_bit_for_bit(tmp_path, quantized, policy):

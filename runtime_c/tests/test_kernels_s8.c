@@ -3,10 +3,12 @@
  *   test_kernels_s8            run every check, print each mismatch, exit 1 on any failure
  *   test_kernels_s8 --digest   hash of the exact output bits of a fixed 39-256-128-4 workload
  *
- * Built three ways by CMake: the portable loop, -DTENET_S8_EMULATE_DSP (the SXTB16/SMLAD loop on
- * portable emulations of the instructions) and at -O2/-O3; ctest requires identical digests.
- * Tolerance: 0 LSB everywhere. The path under test is compared with tenet_dot_s8_ref and with
- * an independent int64 computation written here; the rounding rules with hand-made cases.
+ * Built several ways by CMake: the portable loop at -O2/-O3 (-DTENET_S8_NO_SIMD), -DTENET_S8_EMULATE_DSP
+ * (the SXTB16/SMLAD loop on portable emulations of the instructions) and -O3 -march=native (the
+ * AVX-512 VNNI path where the CPU has it); ctest requires identical digests. Tolerance: 0 LSB
+ * everywhere. Weights are written here in the logical (out, in) order and packed into the
+ * INTERLEAVED LAYOUT by this file's own packer; the path under test is compared with an independent
+ * int64 computation on the logical weights, and the rounding rules with hand-made cases.
  */
 #include <stdint.h>
 #include <stdio.h>
@@ -14,8 +16,8 @@
 
 #include "tenet_s8.h"
 
-#define MAX_ROW 1104 /* > TENET_S8_XS: the host loop's fallback is checked too */
-#define MAX_OUT 256
+#define MAX_ROW 1104
+#define MAX_OUT 320
 
 static int failures = 0;
 
@@ -23,10 +25,8 @@ static const char *path_name(void)
 {
 #if TENET_S8_DSP
     return TENET_S8_DSP == 1 ? "dsp" : "dsp-emulated";
-#elif TENET_S8_WIDE && TENET_S8_VNNI
-    return "host int16 + vnni";
-#elif TENET_S8_WIDE
-    return "host int16";
+#elif TENET_S8_AVX512
+    return "avx512-vnni";
 #else
     return "portable";
 #endif
@@ -69,46 +69,67 @@ static int spec_requant(long long acc, long long mult, unsigned shift)
     return v > 127 ? 127 : (int)v;
 }
 
+/* The INTERLEAVED LAYOUT, written out here independently of the kernels: logical (n_out, row)
+ * row-major weights -> (row / 4, n_out, 4). */
+static void pack_layout(const int8_t *logical, size_t n_out, size_t row, int8_t *packed)
+{
+    size_t o, i;
+    for (o = 0; o < n_out; ++o) {
+        for (i = 0; i < row; ++i) {
+            packed[4 * n_out * (i / 4) + 4 * o + i % 4] = logical[o * row + i];
+        }
+    }
+}
+
 /* mode 0: random inputs in [-127, 127]; 1: extreme alternating +-127; 2: inputs in [0, 127] as
- * after a ReLU (the VNNI unsigned-byte loop on x86 hosts built for it). */
+ * after a ReLU (vpdpbusd with x as the unsigned operand on AVX-512 hosts); 3: extreme inputs and biases at the
+ * exporter's bound |b| = 2^31 - 1 - 127 * sum|w| (sums reach +-(2^31 - 1): the signed vpdpbusd
+ * trick's intermediate int32 sums wrap around and must cancel exactly). */
 static void check_dense(size_t n_in, size_t n_out, uint32_t seed, int mode)
 {
-    static int8_t x[MAX_ROW], w[MAX_OUT * MAX_ROW], y[MAX_OUT];
+    static int8_t x[MAX_ROW], wl[MAX_OUT * MAX_ROW], w[MAX_OUT * MAX_ROW], y[MAX_OUT];
     static int32_t b[MAX_OUT], mult[MAX_OUT];
     static uint8_t shift[MAX_OUT];
     static float scale[MAX_OUT], act[MAX_OUT];
+    static long long want_acc[MAX_OUT];
     uint32_t scratch[MAX_ROW / 2];
     const size_t row = (n_in + 3u) / 4u * 4u;
     size_t i, o;
     int before = failures;
-    const int extreme = mode == 1;
+    const int extreme = mode == 1 || mode == 3;
     for (i = 0; i < row; ++i) x[i] = (int8_t)(i < n_in ? (extreme ? (i % 2 ? 127 : -127) : irange(&seed, mode == 2 ? 0 : -127, 127)) : 0);
     for (o = 0; o < n_out; ++o) {
+        long long l1 = 0;
         for (i = 0; i < row; ++i) {
-            w[o * row + i] = (int8_t)(i < n_in ? (extreme ? (i % 2 ? 127 : -127) * (o % 2 ? 1 : -1) : irange(&seed, -127, 127)) : 0);
+            wl[o * row + i] = (int8_t)(i < n_in ? (extreme ? (i % 2 ? 127 : -127) * (o % 2 ? 1 : -1) : irange(&seed, -127, 127)) : 0);
+            l1 += wl[o * row + i] < 0 ? -wl[o * row + i] : wl[o * row + i];
         }
-        b[o] = irange(&seed, -200000, 200000);
+        b[o] = mode == 3 ? (int32_t)((o % 4 < 2 ? 1 : -1) * (2147483647LL - 127 * l1)) : irange(&seed, -200000, 200000);
         mult[o] = (int32_t)(0x40000000u + (next_u32(&seed) & 0x3fffffffu));
-        shift[o] = (uint8_t)irange(&seed, 30, 44);
+        shift[o] = (uint8_t)irange(&seed, mode == 3 ? 50 : 30, mode == 3 ? 62 : 44);
         scale[o] = 1.0f / (float)(1 << 20);
     }
+    pack_layout(wl, n_out, row, w);
     tenet_dense_relu_s8(x, row, w, b, mult, shift, n_out, scratch, y);
     for (o = 0; o < n_out; ++o) {
         long long acc = b[o];
         int want;
-        for (i = 0; i < n_in; ++i) acc += (long long)x[i] * (long long)w[o * row + i];
-        if (tenet_dot_s8_ref(x, w + o * row, row, b[o]) != acc) fail_int("dot_s8_ref vs int64", o, tenet_dot_s8_ref(x, w + o * row, row, b[o]), acc);
+        int32_t got;
+        for (i = 0; i < n_in; ++i) acc += (long long)x[i] * (long long)wl[o * row + i];
+        want_acc[o] = acc;
+        got = tenet_dot_s8_ref(x, w + 4 * o, row, 4 * n_out, b[o]);
+        if (got != acc) fail_int("dot_s8_ref vs int64", o, got, acc);
         want = spec_requant(acc, mult[o], shift[o]);
         if (y[o] != want) fail_int("dense_relu_s8 vs spec", o, y[o], want);
     }
     tenet_dense_out_s8(x, row, w, b, scale, n_out, scratch, act);
     for (o = 0; o < n_out; ++o) {
-        float v = (float)tenet_dot_s8_ref(x, w + o * row, row, b[o]) * scale[o];
+        float v = (float)(int32_t)want_acc[o] * scale[o];
         v = v > 1.0f ? 1.0f : (v < -1.0f ? -1.0f : v);
         if (memcmp(&v, &act[o], sizeof v) != 0) fail_int("dense_out_s8 vs ref (float bits)", o, (long long)(act[o] * 1e6f), (long long)(v * 1e6f));
     }
     printf("%s dense %zux%zu%s (path %s)\n", failures == before ? "ok  " : "FAIL", n_in, n_out,
-           extreme ? " extreme" : (mode == 2 ? " non-negative" : ""), path_name());
+           mode == 1 ? " extreme" : (mode == 2 ? " non-negative" : (mode == 3 ? " at the int32 bound" : "")), path_name());
 }
 
 static void check_requant(void)
@@ -133,6 +154,41 @@ static void check_requant(void)
         if (spec_requant(cases[k].acc, cases[k].mult, cases[k].shift) != cases[k].want) fail_int("spec_requant", k, 0, 0);
     }
     printf("%s requant rounding\n", failures == before ? "ok  " : "FAIL");
+}
+
+/* The rounding rule through the whole layer (the vector requantisation on SIMD paths): x = (1, 0,
+ * 0, 0), W[o][0] = 1, so acc = b[o] + 1; every shift 1..62, halves, saturation, acc <= 0. */
+static void check_requant_layer(void)
+{
+    static int8_t wl[MAX_OUT * 4], w[MAX_OUT * 4], y[MAX_OUT];
+    static int32_t b[MAX_OUT], mult[MAX_OUT];
+    static uint8_t shift[MAX_OUT];
+    const int8_t x[4] = {1, 0, 0, 0};
+    uint32_t scratch[2], seed = 77u;
+    size_t o;
+    int before = failures;
+    for (o = 0; o < MAX_OUT; ++o) {
+        const uint32_t s = 1u + (uint32_t)(o % 62u);
+        wl[o * 4] = 1; wl[o * 4 + 1] = 0; wl[o * 4 + 2] = 0; wl[o * 4 + 3] = 0;
+        mult[o] = o % 3 == 0 ? (int32_t)0x40000000 : (int32_t)(0x40000000u + (next_u32(&seed) & 0x3fffffffu));
+        shift[o] = (uint8_t)s;
+        if (o % 5 == 0) {
+            b[o] = -irange(&seed, 1, 1000);                     /* acc <= 0 */
+        } else if (o % 5 == 1 && s >= 31u && s <= 37u) {
+            b[o] = (int32_t)((2u * irange(&seed, 0, 126) + 1u) << (s - 31u)) - 1; /* exactly k + 0.5 when mult = 2^30 */
+        } else if (o % 5 == 2) {
+            b[o] = 2147483646;                                  /* acc = 2^31 - 1: saturates unless shift is large */
+        } else {
+            b[o] = irange(&seed, 0, 1 << (s < 31u ? s / 2u : 30u));
+        }
+    }
+    pack_layout(wl, MAX_OUT, 4, w);
+    tenet_dense_relu_s8(x, 4, w, b, mult, shift, MAX_OUT, scratch, y);
+    for (o = 0; o < MAX_OUT; ++o) {
+        const int want = spec_requant((long long)b[o] + 1, mult[o], shift[o]);
+        if (y[o] != want) fail_int("requant in dense_relu_s8", o, y[o], want);
+    }
+    printf("%s requant rounding through the layer, shifts 1..62 (path %s)\n", failures == before ? "ok  " : "FAIL", path_name());
 }
 
 static void check_input(void)
@@ -179,16 +235,19 @@ static void check_dsp_primitives(void)
 /* A fixed 39-256-128-4 int8 forward pass; hash of every hidden byte and action bit. */
 static void digest(void)
 {
-    static int8_t w0[256 * 40], w1[128 * 256], w2[4 * 128];
+    static int8_t l0[256 * 40], l1[128 * 256], l2[4 * 128], w0[256 * 40], w1[128 * 256], w2[4 * 128];
     static int32_t b0[256], b1[128], b2[4], m0[256], m1[128];
     static uint8_t s0[256], s1[128];
     float obs[39], mean[39], mul[39], scale[4], act[4];
     int8_t x[40], h0[256], h1[128];
     uint32_t scratch[128], seed = 4242u, h = 2166136261u, u;
     size_t k, rep;
-    for (k = 0; k < sizeof w0; ++k) w0[k] = (int8_t)((k % 40) < 39 ? irange(&seed, -127, 127) : 0);
-    for (k = 0; k < sizeof w1; ++k) w1[k] = (int8_t)irange(&seed, -127, 127);
-    for (k = 0; k < sizeof w2; ++k) w2[k] = (int8_t)irange(&seed, -127, 127);
+    for (k = 0; k < sizeof l0; ++k) l0[k] = (int8_t)((k % 40) < 39 ? irange(&seed, -127, 127) : 0);
+    for (k = 0; k < sizeof l1; ++k) l1[k] = (int8_t)irange(&seed, -127, 127);
+    for (k = 0; k < sizeof l2; ++k) l2[k] = (int8_t)irange(&seed, -127, 127);
+    pack_layout(l0, 256, 40, w0);
+    pack_layout(l1, 128, 256, w1);
+    pack_layout(l2, 4, 128, w2);
     for (k = 0; k < 256; ++k) { b0[k] = irange(&seed, -3000, 3000); m0[k] = 0x40000000 + irange(&seed, 0, 0x3fffffff); s0[k] = (uint8_t)irange(&seed, 40, 42); }
     for (k = 0; k < 128; ++k) { b1[k] = irange(&seed, -3000, 3000); m1[k] = 0x40000000 + irange(&seed, 0, 0x3fffffff); s1[k] = (uint8_t)irange(&seed, 40, 42); }
     for (k = 0; k < 4; ++k) { b2[k] = irange(&seed, -3000, 3000); scale[k] = 1.0f / 30000.0f; }
@@ -228,9 +287,17 @@ int main(int argc, char **argv)
     check_dense(39, 256, 11u, 2);  /* ReLU-like inputs */
     check_dense(256, 128, 12u, 2);
     check_dense(12, 3, 13u, 2);
-    check_dense(1100, 3, 14u, 0);  /* longer than the host loop's int16 copy: plain loop */
+    check_dense(1100, 3, 14u, 0);  /* long rows */
     check_dense(1100, 3, 15u, 2);
+    check_dense(39, 256, 16u, 3);  /* sums at the int32 bound */
+    check_dense(1100, 21, 17u, 3);
+    check_dense(128, 4, 18u, 3);
+    check_dense(100, 37, 19u, 0);  /* two vectors of 16 outputs and a partial one */
+    check_dense(100, 37, 20u, 2);
+    check_dense(64, 300, 21u, 0);  /* two chunks of 128 outputs and 44 more */
+    check_dense(64, 300, 22u, 2);
     check_requant();
+    check_requant_layer();
     check_input();
 #if TENET_S8_DSP
     check_dsp_primitives();
