@@ -151,3 +151,14 @@ def test_coarser_planning_model_leaves_the_env_exact():
         MPPIExpert(MPPIConfig(plan_integrator="verlet"))
     with pytest.raises(TenetError, match="warm_iterations"):
         MPPIExpert(MPPIConfig(warm_iterations=-1))
+
+
+def test_benchmark_command_reports_cost_and_quality(capsys):
+    from tenet.experts.mppi import _main
+
+    assert _main(["--suite", "cheetah-vel", "--goal", "1.0", "--steps", "3", "--set", "samples=8",
+                  "--set", "horizon=4", "--set", "sigma=0.3"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("cheetah-vel goal 1 {'samples': 8, 'horizon': 4, 'sigma': 0.3}: ") and "3 steps" in out
+    with pytest.raises(TenetError, match="unknown MPPI setting"):
+        _main(["--suite", "ant-dir", "--goal", "0", "--set", "temperature=3"])

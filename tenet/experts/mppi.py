@@ -20,12 +20,22 @@ The plan is reset whenever the env's MuJoCo time goes back to 0 (a new episode) 
 changes, so one expert serves consecutive episodes.  Settings per suite are DESIGN.md §4's measured
 ones.  The cost is all in `rollout` (N x H x frame_skip x iterations physics steps per control step).
 
-Measured here (Dec 2026, one core, while a training job loaded both cores; DESIGN.md §4's
-unloaded figures are about half):
-    Cheetah-Vel 1.0 m/s, defaults (N=64, H=20, 2 it.), 200 steps: 28 CPU-s; return -37.7 / -39.6
+Measured here (Dec 2026, one core, while a training job loaded both cores;
+DESIGN.md §4's unloaded figures are about half):
+    Cheetah-Vel 1.0 m/s, 2 it. throughout (N=64, H=20), 200 steps: 28 CPU-s; return -37.7 / -39.6
         (seeds 0 / 1); mean velocity over the last 100 steps 0.93, over the last 20 0.87-0.89 m/s.
-    Ant-Dir 43.2 deg, defaults (N=32, H=12, 2 it.), 200 steps: 52 CPU-s; return 901, no fall.
+    Ant-Dir 43.2 deg, 2 it. throughout (N=32, H=12), 200 steps: 52 CPU-s; return 901, no fall.
     Tests' setting (N=32, H=15, 1 it.), 40 cheetah steps: ~1.1 CPU-s.
+Cold/warm iterations (13 Dec 2026, one episode each, 200 steps, train variation 0; machine
+loaded, ~20% steal; `python -m tenet.experts.mppi --suite S --goal G [--set field=value]`):
+    suite        goal     2 it. throughout            2 it. cold, then 1 (defaults)
+    cheetah-vel  0.6      31.1 s, -27.4, v20 0.575     17.3 s, -32.3, v20 0.607
+    cheetah-vel  1.8      27.8 s, -54.0, v20 1.817     15.1 s, -64.0, v20 1.801
+    cheetah-dir  -1       (not measured)              19.6 s, 1133
+    ant-dir      43.2     55.6 s, 974 (100 steps x2)   29.5 s, 715
+    ant-dir      216      52.4 s, 891                  30.1 s, 837
+(v20 = mean forward velocity over the last 20 steps, the evaluation's achieved velocity.)  The
+velocity tracking is kept; returns drop 10-20% (more control effort while tracking).
 """
 
 from __future__ import annotations
@@ -67,13 +77,16 @@ class MPPIConfig:
     seed: int = 0
 
 
-# DESIGN.md §4: Cheetah-Vel N=64 H=20 x2 tracks within 0.1 m/s at ~12 CPU-s/episode; Cheetah-Dir
-# needs more samples (N=96) for ~1000-1370 returns; Ant-Dir N=32 H=12 gives ~530-660 at
-# ~12 CPU-s/episode (N=64 H=15: ~830-920 at ~31 CPU-s), the cheaper one fits the collection budget.
+# DESIGN.md §4: Cheetah-Vel N=64 H=20 x2 tracks within 0.1 m/s; Cheetah-Dir needs more samples
+# (N=96) for ~1000-1370 returns; Ant-Dir N=32 H=12.  All three use 2 iterations only while the plan
+# is cold (the first 25 steps from rest) and 1 afterwards: ~45% less CPU (measurements in the
+# module docstring).  Rejected as too lossy (Dec 2026, one episode each): Euler planning for the
+# RK4 ant (4x cheaper, falls), 2 planning substeps (2.5x cheaper, erratic), H=15 cheetah / H=10 ant,
+# N=24 ant (falls).
 SUITE_CONFIGS = {
-    "cheetah-vel": MPPIConfig(),
-    "cheetah-dir": MPPIConfig(samples=96),
-    "ant-dir": MPPIConfig(samples=32, horizon=12),
+    "cheetah-vel": MPPIConfig(warm_iterations=1),
+    "cheetah-dir": MPPIConfig(samples=96, warm_iterations=1),
+    "ant-dir": MPPIConfig(samples=32, horizon=12, warm_iterations=1),
 }
 
 
@@ -202,3 +215,57 @@ class MPPIExpert:
         self.steps += 1
         return action
 
+
+
+def benchmark(suite_name: str, goal: float, steps: int = 200, variation: int = 0,
+              **overrides: Any) -> dict[str, float]:
+    """One expert episode on one core: CPU seconds, return, achieved velocity (last 20 steps)."""
+    import time
+
+    from tenet.suites import get_suite
+
+    suite = get_suite(suite_name)
+    env = suite.make_goal_env(goal, "train", variation)
+    expert = MPPIExpert.for_suite(suite_name, **overrides)
+    obs, _ = env.reset()
+    total, velocities, t, terminated = 0.0, [], 0, False
+    started = time.process_time()
+    for t in range(1, min(steps, suite.max_steps) + 1):
+        obs, reward, terminated, truncated, info = env.step(expert.act(obs, env))
+        total += reward
+        velocities.append(info.get("x_velocity", 0.0))
+        if terminated or truncated:
+            break
+    return {"cpu_seconds": time.process_time() - started, "steps": t, "return": total,
+            "fell": bool(terminated), "achieved_velocity": float(np.mean(velocities[-20:]))}
+
+
+def _main(argv: list[str] | None = None) -> int:
+    """python -m tenet.experts.mppi --suite ant-dir --goal 216 [--set warm_iterations=1 ...]"""
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m tenet.experts.mppi", description=benchmark.__doc__)
+    p.add_argument("--suite", required=True, choices=sorted(SUITE_CONFIGS))
+    p.add_argument("--goal", type=float, required=True, help="m/s, +1/-1 or degrees")
+    p.add_argument("--steps", type=int, default=200)
+    p.add_argument("--variation", type=int, default=0)
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override an MPPIConfig field")
+    args = p.parse_args(argv)
+    kinds = {f: type(getattr(MPPIConfig(), f)) for f in MPPIConfig.__dataclass_fields__}
+    overrides = {}
+    for item in args.set:
+        key, _, value = item.partition("=")
+        if key not in kinds:
+            raise TenetError(f"unknown MPPI setting {key!r} (one of {', '.join(kinds)})")
+        overrides[key] = kinds[key](value)
+    res = benchmark(args.suite, args.goal, args.steps, args.variation, **overrides)
+    print(f"{args.suite} goal {args.goal:g} {overrides or 'defaults'}: {res['cpu_seconds']:.1f} CPU-s, "
+          f"{res['steps']} steps, return {res['return']:.1f}, achieved velocity (x, last 20) "
+          f"{res['achieved_velocity']:.3f}{', fell' if res['fell'] else ''}")
+    return 0
+
+
+if __name__ == "__main__":
+    from tenet.cli import run_main
+
+    run_main(_main, "python -m tenet.experts.mppi")
