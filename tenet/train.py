@@ -41,10 +41,10 @@ class TrainArgs:
     """training seed (initialisation, batches); deterministic for a given seed"""
     out: str = ""
     """checkpoint path (default runs/<suite>-s<seed>.safetensors)"""
-    episodes: int = 40
-    """expert demonstrations per task (successful episodes are kept)"""
-    dart: float = 0.0
-    """DART noise std on executed actions during collection (labels stay clean)"""
+    episodes: int | None = None
+    """expert demonstrations per task (default: the suite's; Meta-World keeps the successful ones)"""
+    dart: float | None = None
+    """DART noise std on executed actions during collection, labels stay clean (default: the suite's)"""
     data_seed: int = 0
     """seed of the demo collection (kept apart from the training seed so seeds share data)"""
     tasks_per_step: int = 10
@@ -95,7 +95,7 @@ def parse_args(argv: list[str] | None) -> TrainArgs:
         if f.type in ("bool", bool):
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default, help=doc)
         else:
-            kind = {"int": int, "float": float}.get(str(f.type), str)
+            kind = {"int": int, "float": float}.get(str(f.type).removesuffix(" | None"), str)
             parser.add_argument(flag, type=kind, default=f.default, help=doc)
     return TrainArgs(**vars(parser.parse_args(argv)))
 
@@ -140,10 +140,12 @@ def train(args: TrainArgs, command: str) -> Path:
     from tenet.text import load_encoder
 
     # ---- config -------------------------------------------------------------------------------
-    if args.steps <= 0 or args.episodes <= 0 or args.batch_per_task <= 0 or args.tasks_per_step <= 0:
+    suite = get_suite(args.suite)
+    episodes = suite.default_episodes if args.episodes is None else args.episodes
+    dart = suite.default_dart if args.dart is None else args.dart
+    if args.steps <= 0 or episodes <= 0 or args.batch_per_task <= 0 or args.tasks_per_step <= 0:
         raise TenetError("--steps, --episodes, --batch-per-task and --tasks-per-step must be positive")
     limit_threads(args.threads)
-    suite = get_suite(args.suite)
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
 
@@ -159,7 +161,7 @@ def train(args: TrainArgs, command: str) -> Path:
     if not out.parent.is_dir():
         raise TenetError(f"output directory '{out.parent}' does not exist")
     encoder = load_encoder(args.encoder, args.pooling)
-    demos = load_demos(suite, args.episodes, dart_sigma=args.dart, seed=args.data_seed, tasks=tasks,
+    demos = load_demos(suite, episodes, dart_sigma=dart, seed=args.data_seed, tasks=tasks,
                        workers=args.workers, progress=args.progress)
     rows_of_task = [np.flatnonzero(demos.task_index == demos.task_names.index(t)) for t in tasks]
     empty = [t for t, rows in zip(tasks, rows_of_task) if len(rows) == 0]
@@ -230,16 +232,17 @@ def train(args: TrainArgs, command: str) -> Path:
             history.append({"step": step, "loss/nll": round(running, 5), "loss/mse": round(mse, 6)})
         if args.eval_every and (step + 1) % args.eval_every == 0 and step + 1 < args.steps:
             quick = quick_eval(model, suite, encoder, obs_mean, obs_std, args.eval_episodes, args.seed, tasks)
-            history[-1]["eval/success"] = quick
-            tqdm.write(f"{PROG}: step {step + 1}: held-out success {quick:.3f} (l0_test, {args.eval_episodes} ep/task)",
-                       file=sys.stderr)
+            history[-1][f"eval/{suite.metric}"] = quick
+            tqdm.write(f"{PROG}: step {step + 1}: held-out {suite.metric} {quick:.3f} (l0_test, "
+                       f"{args.eval_episodes} ep/task)", file=sys.stderr)
     bar.close()
     train_seconds = time.time() - started
 
     # ---- save ---------------------------------------------------------------------------------
     metrics = {"train_seconds": round(train_seconds, 1), "final_nll": history[-1]["loss/nll"],
                "final_mse": history[-1]["loss/mse"], "history": history,
-               "expert_success": demos.success_rate, "demo_states": int(len(demos.obs))}
+               "expert_success": demos.success_rate, "expert_return": demos.mean_return,
+               "demo_states": int(len(demos.obs))}
     save_checkpoint(
         out, model, suite=suite.name, encoder=encoder.id, pooling=encoder.pooling,
         obs_mean=obs_mean, obs_std=obs_std, train_texts=train_texts, train_text_tasks=train_text_tasks,
@@ -251,7 +254,8 @@ def train(args: TrainArgs, command: str) -> Path:
 
 
 def quick_eval(model, suite, encoder, obs_mean, obs_std, episodes: int, seed: int, model_tasks: list[str]) -> float:
-    """Mean success over held-out L0 sentences and test variations, a few episodes per task."""
+    """Mean success (or return, by the suite's metric) over held-out L0 sentences and test
+    variations, a few episodes per task."""
     import torch
 
     from tenet.evaluate import run_episodes
@@ -267,7 +271,7 @@ def quick_eval(model, suite, encoder, obs_mean, obs_std, episodes: int, seed: in
             theta, _ = model(torch.from_numpy(encoder.embed(texts, prog=PROG)))
         policies = [TorchPolicy(model.spec, th, obs_mean, obs_std) for th in theta.numpy()]
         results = run_episodes(suite, task, [policies[e % len(policies)].act for e in range(episodes)], seed=seed)
-        rates.append(np.mean([r["success"] for r in results]))
+        rates.append(np.mean([r[suite.metric] for r in results]))
     model.train(was_training)
     return float(np.mean(rates))
 
