@@ -5,8 +5,9 @@ on trained policies, as large as PyTorch's own error), so it cannot tell a kerne
 rounding. The generated kernel is specified down to the operation order (runtime_c/tenet_f32.h,
 compiled with -ffp-contract=off): x = (obs - mean) / std with non-finite obs replaced by the
 mean; per layer y = b, then y = y + x[i] * W[i, :] for i ascending, each product and sum rounded
-to float32; ReLU between layers; NaN -> 0; clip to [-1, 1]. IEEE-754 float32 numpy does the very
-same roundings, so C and this emulation must agree bit for bit on every target.
+to float32; ReLU between layers (x > 0 ? x : 0, so a NaN becomes 0 there too); NaN -> 0; clip to
+[-1, 1]. IEEE-754 float32 numpy does the very same roundings, so C and this emulation must agree
+bit for bit on every target.
 """
 
 from __future__ import annotations
@@ -30,7 +31,9 @@ def exact_f32_act(policy, obs: np.ndarray) -> np.ndarray:
             y = np.broadcast_to(np.asarray(b, dtype=np.float32), (x.shape[0], w.shape[0])).copy()
             for i in range(w.shape[1]):  # ascending inputs, one rounding per product and per sum
                 y = y + x[:, i : i + 1] * w[None, :, i]
-            x = np.maximum(y, np.float32(0.0)) if k < len(layers) - 1 else y
+            # the C ReLU `x > 0 ? x : 0`: NaN (from Inf - Inf on huge finite observations) -> 0,
+            # where np.maximum would carry the NaN on
+            x = np.where(y > np.float32(0.0), y, np.float32(0.0)) if k < len(layers) - 1 else y
         x = np.where(np.isnan(x), np.float32(0.0), x)
         act = np.clip(x, np.float32(-1.0), np.float32(1.0)).astype(np.float32)
     return act[0] if single else act

@@ -11,6 +11,22 @@
  *   - compile with -ffp-contract=off (no fused multiply-add) and without -ffast-math: the
  *     results are then bit-identical at -O0/-O2/-O3, vectorised or not, because vectorisation
  *     only runs independent outputs side by side and never reorders one output's sum.
+ *
+ * BUILD-TIME PATHS of tenet_dense_f32 (one signature, chosen by the preprocessor, the same bits)
+ *   gcc/clang with __AVX512F__: blocks of up to 16 vectors of 16 floats (256 outputs) held in
+ *       zmm registers for the whole input loop (GNU vector extensions, no intrinsics header),
+ *       so each weight row is read once per block and the sums never go through memory (the
+ *       portable loop loads and stores every y[o] once per input);
+ *   gcc/clang with __AVX__ (AVX/AVX2, no AVX-512): the same, up to 8 vectors of 8 (ymm);
+ *   gcc/clang with __SSE2__ (x86 without AVX) or on AArch64: up to 8 vectors of 4 floats;
+ *       TENET_F32_MAX_NV (1, 2, 4, 8 or 16) caps the vectors per block (a tuning knob);
+ *   TENET_F32_PORTABLE defined (in a generated header: <NAME>__F32_PORTABLE), -O0, or any other
+ *       target (Cortex-M, RISC-V, 32-bit ARM, ...): the portable loop, one weight row per input
+ *       across all outputs, which compilers vectorise where the target has SIMD.
+ *   Every path computes each output as b[o] + x[0]*w[0,o] + x[1]*w[1,o] + ... with one float32
+ *   rounding per product and per sum, inputs ascending: the SIMD paths only run several outputs
+ *   side by side (the last outputs, fewer than 4, in a zero-padded 4-vector). The SIMD paths
+ *   keep their accumulators in registers at -O2/-O3/-Os (gcc -O1 spills them: up to 1 KB).
  */
 #ifndef TENET_F32_H
 #define TENET_F32_H
@@ -64,28 +80,176 @@ static inline void tenet_dense_f32_ref(const float *TENET_RESTRICT x, size_t n_i
     }
 }
 
-/* Dense layer, same contract and bit-identical result as tenet_dense_f32_ref. The inner loop
- * runs over contiguous outputs (one weight row per input), which gcc/clang turn into SIMD
- * multiplies and adds; each y[o] still sums its terms in ascending i. */
-static inline void tenet_dense_f32(const float *TENET_RESTRICT x, size_t n_in,
-                                   const float *TENET_RESTRICT w,
-                                   const float *TENET_RESTRICT b, size_t n_out,
-                                   float *TENET_RESTRICT y)
+/* Portable dense loop over the outputs [o0, n_out): y[o] = b[o], then for each input i (one
+ * weight row) y[o] = y[o] + x[i] * w[i * n_out + o]. Contiguous outputs in the inner loop, which
+ * compilers turn into SIMD multiplies and adds; each y[o] still sums in ascending i. */
+static inline void tenet_dense_f32_cols(const float *TENET_RESTRICT x, size_t n_in,
+                                        const float *TENET_RESTRICT w,
+                                        const float *TENET_RESTRICT b, size_t n_out, size_t o0,
+                                        float *TENET_RESTRICT y)
 {
     size_t o, i;
-    for (o = 0; o < n_out; ++o) {
+    for (o = o0; o < n_out; ++o) {
         y[o] = b[o];
     }
     for (i = 0; i < n_in; ++i) {
         const float xi = x[i];
         const float *TENET_RESTRICT row = w + i * n_out;
-        for (o = 0; o < n_out; ++o) {
+        for (o = o0; o < n_out; ++o) {
             y[o] = y[o] + xi * row[o];
         }
     }
 }
 
-/* In-place ReLU: x[k] = x[k] > 0 ? x[k] : 0 (NaN stays NaN, -0 becomes 0). */
+/* SIMD paths only when optimising (__OPTIMIZE__): at -O0 nothing would stay in registers anyway */
+#if !defined(TENET_F32_PORTABLE) && (defined(__GNUC__) || defined(__clang__)) && defined(__OPTIMIZE__)
+#if defined(__AVX512F__)
+#define TENET_F32_VW 16 /* floats per vector: zmm */
+#define TENET_F32_NV 16 /* vectors per block: 16 accumulators of the 32 zmm registers */
+#elif defined(__AVX__)
+#define TENET_F32_VW 8 /* ymm */
+#define TENET_F32_NV 8 /* 8 accumulators of the 16 ymm registers */
+#elif defined(__SSE2__) || defined(__aarch64__)
+#define TENET_F32_VW 4 /* xmm / AArch64 NEON (IEEE; 32-bit ARM NEON flushes denormals: not used) */
+#define TENET_F32_NV 8
+#endif
+#if defined(TENET_F32_VW) && defined(TENET_F32_MAX_NV) /* tuning knob: 1, 2, 4, 8 or 16 */
+#undef TENET_F32_NV
+#define TENET_F32_NV TENET_F32_MAX_NV
+#endif
+#endif
+#if !defined(TENET_F32_VW)
+#define TENET_F32_VW 0 /* portable loop only */
+#endif
+
+#if TENET_F32_VW
+/* clang splits 512-bit vectors into 256-bit halves unless the function asks for the width, and
+ * unrolls the per-vector loops fully by itself after inlining (clang 14 was slower with
+ * `#pragma unroll`). gcc -O2 does not unroll them fully unless told, and then keeps the
+ * accumulators in memory (measured 3.5 instead of 2.3 us per MT50 policy call). */
+#if defined(__clang__)
+#define TENET_F32_VATTR __attribute__((always_inline, min_vector_width(TENET_F32_VW * 32)))
+#define TENET_F32_UNROLL
+#else
+#define TENET_F32_VATTR __attribute__((always_inline))
+#define TENET_F32_UNROLL _Pragma("GCC unroll 16")
+#endif
+typedef float tenet_f32_vec __attribute__((vector_size(TENET_F32_VW * 4)));
+typedef float tenet_f32_vec4 __attribute__((vector_size(16)));
+
+/* One block: the outputs [o, o + nv * VW) as nv vector accumulators, kept in registers over the
+ * whole input loop (nv is a constant after inlining, so the k loops unroll away). Lane by lane
+ * this is acc = acc + x[i] * w[i * n_out + o + lane], i ascending: the reference's arithmetic.
+ * Unaligned loads and stores through __builtin_memcpy (no alignment or aliasing assumptions). */
+static inline TENET_F32_VATTR void tenet_dense_f32_block(const float *TENET_RESTRICT x, size_t n_in,
+                                                         const float *TENET_RESTRICT w,
+                                                         const float *TENET_RESTRICT b, size_t n_out,
+                                                         size_t o, size_t nv, float *TENET_RESTRICT y)
+{
+    tenet_f32_vec acc[TENET_F32_NV];
+    size_t i, k;
+    TENET_F32_UNROLL
+    for (k = 0; k < nv; ++k) {
+        __builtin_memcpy(&acc[k], b + o + k * TENET_F32_VW, sizeof acc[k]);
+    }
+    for (i = 0; i < n_in; ++i) {
+        const float xi = x[i];
+        const float *TENET_RESTRICT row = w + i * n_out + o;
+        TENET_F32_UNROLL
+        for (k = 0; k < nv; ++k) {
+            tenet_f32_vec wk;
+            __builtin_memcpy(&wk, row + k * TENET_F32_VW, sizeof wk);
+            acc[k] = acc[k] + xi * wk;
+        }
+    }
+    TENET_F32_UNROLL
+    for (k = 0; k < nv; ++k) {
+        __builtin_memcpy(y + o + k * TENET_F32_VW, &acc[k], sizeof acc[k]);
+    }
+}
+
+/* The outputs [o, o + r), 1 <= r <= 4, in one 4-vector; lanes r..3 are zero-padded and dropped.
+ * (A scalar loop here lets gcc "fold-left" vectorise across the inputs, several times slower.) */
+static inline TENET_F32_VATTR void tenet_dense_f32_tail4(const float *TENET_RESTRICT x, size_t n_in,
+                                                         const float *TENET_RESTRICT w,
+                                                         const float *TENET_RESTRICT b, size_t n_out,
+                                                         size_t o, size_t r, float *TENET_RESTRICT y)
+{
+    tenet_f32_vec4 acc = {0.0f, 0.0f, 0.0f, 0.0f};
+    size_t i, k;
+    for (k = 0; k < r; ++k) {
+        acc[k] = b[o + k];
+    }
+    for (i = 0; i < n_in; ++i) {
+        const float *TENET_RESTRICT row = w + i * n_out + o;
+        tenet_f32_vec4 wk = {0.0f, 0.0f, 0.0f, 0.0f};
+        if (r == 4) {
+            __builtin_memcpy(&wk, row, sizeof wk);
+        } else {
+            for (k = 0; k < r; ++k) {
+                wk[k] = row[k];
+            }
+        }
+        acc = acc + x[i] * wk;
+    }
+    for (k = 0; k < r; ++k) {
+        y[o + k] = acc[k];
+    }
+}
+
+/* The dense layer inlines too (attributes on this declaration), so n_out is a constant at each
+ * call and the block sizes it does not use vanish. */
+static inline TENET_F32_VATTR void tenet_dense_f32(const float *TENET_RESTRICT x, size_t n_in,
+                                                   const float *TENET_RESTRICT w,
+                                                   const float *TENET_RESTRICT b, size_t n_out,
+                                                   float *TENET_RESTRICT y);
+#endif
+
+/* Dense layer, same contract and bit-identical result as tenet_dense_f32_ref (see BUILD-TIME
+ * PATHS above): SIMD blocks of outputs where available, else the portable loop. */
+static inline void tenet_dense_f32(const float *TENET_RESTRICT x, size_t n_in,
+                                   const float *TENET_RESTRICT w,
+                                   const float *TENET_RESTRICT b, size_t n_out,
+                                   float *TENET_RESTRICT y)
+{
+#if TENET_F32_VW
+    size_t o = 0;
+    /* widest blocks first: a block of nv vectors reads nv * VW contiguous floats of each row */
+#if TENET_F32_NV >= 16
+    for (; o + 16 * TENET_F32_VW <= n_out; o += 16 * TENET_F32_VW) {
+        tenet_dense_f32_block(x, n_in, w, b, n_out, o, 16, y);
+    }
+#endif
+#if TENET_F32_NV >= 8
+    for (; o + 8 * TENET_F32_VW <= n_out; o += 8 * TENET_F32_VW) {
+        tenet_dense_f32_block(x, n_in, w, b, n_out, o, 8, y);
+    }
+#endif
+#if TENET_F32_NV >= 4
+    for (; o + 4 * TENET_F32_VW <= n_out; o += 4 * TENET_F32_VW) {
+        tenet_dense_f32_block(x, n_in, w, b, n_out, o, 4, y);
+    }
+#endif
+#if TENET_F32_NV >= 2
+    for (; o + 2 * TENET_F32_VW <= n_out; o += 2 * TENET_F32_VW) {
+        tenet_dense_f32_block(x, n_in, w, b, n_out, o, 2, y);
+    }
+#endif
+    for (; o + TENET_F32_VW <= n_out; o += TENET_F32_VW) {
+        tenet_dense_f32_block(x, n_in, w, b, n_out, o, 1, y);
+    }
+    for (; o + 4 <= n_out; o += 4) { /* fewer than VW outputs left (VW > 4 only) */
+        tenet_dense_f32_tail4(x, n_in, w, b, n_out, o, 4, y);
+    }
+    if (o < n_out) {
+        tenet_dense_f32_tail4(x, n_in, w, b, n_out, o, n_out - o, y);
+    }
+#else
+    tenet_dense_f32_cols(x, n_in, w, b, n_out, 0, y);
+#endif
+}
+
+/* In-place ReLU: x[k] = x[k] > 0 ? x[k] : 0, so NaN and -0 become +0. */
 static inline void tenet_relu_f32(float *x, size_t n)
 {
     size_t k;

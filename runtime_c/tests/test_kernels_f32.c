@@ -4,9 +4,12 @@
  *   test_kernels_f32 --digest   print a hash of the exact output bits of a fixed workload; ctest
  *                               compares the digests of an -O2 and an -O3 build (must be equal)
  *
- * Tolerances: the optimised dense kernel must equal the reference kernel bit for bit (same
- * summation order by contract); against a float64 computation a float32 dot product of n terms
- * may differ by about n * 2^-24 * sum|x*w|, so we allow 1e-6 * (1 + sum|x*w|) * n / 64.
+ * Tolerances: the optimised dense kernel (whichever BUILD-TIME PATH the flags select) and the
+ * portable loop must equal the reference kernel bit for bit (same summation order by contract);
+ * against a float64 computation a float32 dot product of n terms may differ by about
+ * n * 2^-24 * sum|x*w|, so we allow 1e-6 * (1 + sum|x*w|) * n / 64. The shapes cover every
+ * block size of every path (16/8/4/2/1 vectors of 16, 8 or 4 floats) and 1-3 leftover outputs.
+ * The first line printed names the path (tests/test_f32_kernel_paths.py checks it).
  */
 #include <stdint.h>
 #include <stdio.h>
@@ -15,7 +18,7 @@
 #include "tenet_f32.h"
 
 #define MAX_IN 256
-#define MAX_OUT 256
+#define MAX_OUT 512
 
 static int failures = 0;
 
@@ -66,7 +69,7 @@ static void fail(const char *what, size_t index, double actual, double expected)
 
 static void check_dense(size_t n_in, size_t n_out, uint32_t seed)
 {
-    static float x[MAX_IN], w[MAX_IN * MAX_OUT], b[MAX_OUT], y[MAX_OUT], y_ref[MAX_OUT];
+    static float x[MAX_IN], w[MAX_IN * MAX_OUT], b[MAX_OUT], y[MAX_OUT], y_ref[MAX_OUT], y_cols[MAX_OUT];
     size_t i, o;
     int before = failures;
     for (i = 0; i < n_in; ++i) x[i] = uniform(&seed, -3.0f, 3.0f);
@@ -74,6 +77,7 @@ static void check_dense(size_t n_in, size_t n_out, uint32_t seed)
     for (o = 0; o < n_out; ++o) b[o] = uniform(&seed, -0.1f, 0.1f);
     tenet_dense_f32(x, n_in, w, b, n_out, y);
     tenet_dense_f32_ref(x, n_in, w, b, n_out, y_ref);
+    tenet_dense_f32_cols(x, n_in, w, b, n_out, 0, y_cols);
     for (o = 0; o < n_out; ++o) {
         double acc = b[o], mag = 1.0, tol;
         for (i = 0; i < n_in; ++i) {
@@ -83,6 +87,7 @@ static void check_dense(size_t n_in, size_t n_out, uint32_t seed)
         }
         tol = 1e-6 * mag * (double)(n_in < 64 ? 64 : n_in) / 64.0;
         if (bits_of(y[o]) != bits_of(y_ref[o])) fail("dense_f32 vs dense_f32_ref (bits)", o, y[o], y_ref[o]);
+        if (bits_of(y_cols[o]) != bits_of(y_ref[o])) fail("dense_f32_cols vs dense_f32_ref (bits)", o, y_cols[o], y_ref[o]);
         if ((double)y[o] - acc > tol || acc - (double)y[o] > tol) fail("dense_f32 vs float64", o, y[o], acc);
     }
     printf("%s dense %zux%zu\n", failures == before ? "ok  " : "FAIL", n_in, n_out);
@@ -161,12 +166,18 @@ int main(int argc, char **argv)
         digest();
         return 0;
     }
-    check_dense(1, 1, 1u);
-    check_dense(7, 13, 2u);
-    check_dense(39, 256, 3u);
-    check_dense(256, 128, 4u);
-    check_dense(128, 4, 5u);
-    check_dense(3, 256, 6u);
+    static const size_t shapes[][2] = {
+        {1, 1}, {7, 13}, {39, 256}, {256, 128}, {128, 4}, {3, 256}, /* the MT policy and friends */
+        {5, 501},  /* 256 + 128 + 64 + 32 + 16 + 4 + 1: every zmm block size, then the tails */
+        {9, 255},  /* 8 ymm + 4 + 2 + 1 vectors, 4 + 3 leftovers */
+        {2, 3}, {2, 2}, {4, 6}, {16, 8}, {33, 12}, {64, 17}, {20, 40}, {11, 300}, {256, 511}};
+    size_t k;
+#if TENET_F32_VW
+    printf("path: simd, %d floats per vector, up to %d vectors per block\n", TENET_F32_VW, TENET_F32_NV);
+#else
+    printf("path: portable\n");
+#endif
+    for (k = 0; k < sizeof shapes / sizeof shapes[0]; ++k) check_dense(shapes[k][0], shapes[k][1], (uint32_t)(k + 1));
     check_elementwise();
     if (failures) {
         printf("%d mismatches\n", failures);
