@@ -5,24 +5,31 @@ The arithmetic is the one of runtime_c/tenet_s8.h (read its top comment: it is t
 C header and this module agree bit for bit (tests/test_int8.py checks it through cffi).
 
 Scheme (TFLM/CMSIS-NN symmetric int8, every zero point 0):
-  * weights: per output channel, scale s_w[o] = max|W[o, :]| / 127, q = clip(rint(W / s_w), ±127);
-    rows zero-padded to a multiple of 4 inputs (the SMLAD loop reads four weights per word) and
-    emitted in the interleaved layout of tenet_s8.h (`interleaved`; QuantLayer.w stays (out, row));
-  * activations: per tensor. The input scale s_x = max|normalised calibration obs| / 127, the
-    normaliser folded into one float32 multiplier per input, mul = 1 / (std * s_x); hidden scales
-    s_h = max(ReLU output over the calibration states) / 127, values in [0, 127];
-  * biases: int32 at scale s_x * s_w[o], clipped so that |acc| < 2^31 for EVERY input (the int32
-    accumulator can never overflow, whatever the order of the sum);
+  * input: one step per observation entry, s_in[i] = max(max|normalised calibration obs[:, i]|,
+    INPUT_FLOOR std) / 127, the normaliser folded into one float32 multiplier per entry, mul =
+    1 / (std * s_in); t = (v - mean) * mul in float32 (v = obs, or mean if obs is not finite),
+    clamped to [-127, 127], rounded half away from zero by truncation plus an exact remainder
+    test. The steps are folded into the first layer's weights (W0[o, i] * s_in[i]), so its
+    integer input has scale 1 and the kernels need nothing new;
+  * weights: per output channel, scale s_w[o] = max|W[o, :]| / 127, integers in [-127, 127]
+    chosen by _gptq_round (rounding error fed forward onto the inputs not yet rounded, on the
+    calibration inputs); rows zero-padded to a multiple of 4 inputs (the SMLAD loop reads four
+    weights per word) and emitted in the interleaved layout of tenet_s8.h (`interleaved`;
+    QuantLayer.w stays (out, row));
+  * activations: hidden scales s_h = max(ReLU output over the calibration states) / 127 (the max,
+    not a percentile: measured, clipping is not where the error comes from), values in [0, 127];
+  * biases: int32 at scale s_x * s_w[o], bias-corrected (the mean output shift the quantised
+    layer shows on the calibration states is added back), clipped so that |b| + 127 sum|q| <
+    2^31: |acc| < 2^31 for EVERY input, whatever the order of the sum (the int32 proof);
   * requantisation, the one rounding rule (round half up, a single 64-bit product and shift):
         y = acc <= 0 ? 0 : min(127, (acc * mult + 2^(shift-1)) >> shift)
     with mult in [2^30, 2^31) (smaller only for multipliers below 2^-32) and shift in [1, 62],
-    mult * 2^-shift the real multiplier s_x * s_w[o] / s_y rounded to 31 significant bits;
-  * input: t = (v - mean) * mul in float32 (v = obs, or mean if obs is not finite), clamped to
-    [-127, 127], rounded half away from zero by truncation plus an exact remainder test;
+    mult * 2^-shift the real multiplier s_x * s_w[o] / s_y rounded to 31 significant bits
+    (`_requant` here, tenet_requant_relu_s8 and its vector form in C);
   * output: act = clip(float32(acc) * float32(s_x * s_w[o]), -1, 1).
 
 Calibration: states of the instructed task, i.e. the task of the sentence's nearest training
-description, taken from the local expert dataset `tenet.data.load_demos(suite, 4 episodes, tasks=
+description, taken from the local expert dataset `tenet.data.load_demos(suite, 10 episodes, tasks=
 [task], seed 0)` (deterministic by seed; collected and cached on first use, a few seconds).
 A caller may pass its own observations instead (`calibration=`), e.g. for a checkpoint whose
 suite has no expert.
@@ -38,11 +45,16 @@ import numpy as np
 
 from tenet.errors import TenetError
 
-CALIBRATION_EPISODES = 4  # expert episodes of the instructed task (reach-v3: ~170 states)
+CALIBRATION_EPISODES = 10  # expert episodes of the instructed task (reach-v3: ~600 states)
 CALIBRATION_SEED = 0
 ROW_ALIGN = 4  # weight rows padded to a multiple of 4 inputs (one 32-bit word per SMLAD pair)
 QMAX = 127
 INT32_MAX = 2**31 - 1
+WEIGHT_ROUNDING = "gptq"  # "gptq" (error feedback on the calibration inputs) or "nearest"
+GPTQ_DAMP = 0.01  # diagonal damping of the input Hessian, relative to its mean diagonal
+BIAS_CORRECTION = True
+INPUT_MARGIN = 1.0  # input range = max(margin * calibration max, floor), in training std units
+INPUT_FLOOR = 2.0
 ROUNDING_RULE = ("requantise: y = acc <= 0 ? 0 : min(127, (acc * mult + 2^(shift-1)) >> shift), "
                  "64-bit, round half up; input: round half away from zero")
 
@@ -100,11 +112,8 @@ class QuantizedPolicy:
     layers: list[QuantLayer]
     calibration: str  # one line: what the scales were calibrated on
     n_calibration: int
+    in_scales: np.ndarray | None = None  # (obs_dim,) input step per entry, normalised units
     extras: dict = field(default_factory=dict)
-
-    @property
-    def in_scale(self) -> float:
-        return self.layers[0].in_scale
 
     def quantize_input(self, obs: np.ndarray) -> np.ndarray:
         """(n, obs_dim) raw observations -> (n, row0) int32 in [-127, 127], padding 0 (tenet_quantize_input_s8)."""
@@ -118,7 +127,7 @@ class QuantizedPolicy:
         r = np.trunc(t).astype(np.int32)
         f = (t - r.astype(np.float32)).astype(np.float32)  # exact: |t| < 128
         r = r + (f >= np.float32(0.5)).astype(np.int32) - (f <= np.float32(-0.5)).astype(np.int32)
-        x = np.zeros((obs.shape[0], self.layers[0].row), dtype=np.int32)
+        x = np.zeros((obs.shape[0], self.layers[0].row if self.layers else padded(obs.shape[1])), dtype=np.int32)
         x[:, : obs.shape[1]] = r
         return x
 
@@ -133,12 +142,7 @@ class QuantizedPolicy:
             if np.abs(acc).max(initial=0) > INT32_MAX:  # impossible by construction; say so if it is not
                 raise AssertionError("int32 accumulator overflow in the int8 reference")
             if layer.relu:
-                mult = layer.mult.astype(np.int64)
-                shift = layer.shift.astype(np.int64)
-                half = np.left_shift(np.int64(1), shift - 1)
-                pos = np.maximum(acc, 0)  # acc <= 0 gives 0 below anyway; keeps the product >= 0
-                y = np.right_shift(pos * mult + half, shift)
-                y = np.where(acc > 0, np.minimum(y, QMAX), 0)
+                y = _requant(acc, layer.mult, layer.shift)
                 nxt = np.zeros((h.shape[0], padded(layer.n_out)), dtype=np.int32)
                 nxt[:, : layer.n_out] = y
                 h = nxt
@@ -198,11 +202,13 @@ def _expert_states(suite_name: str, task: str, episodes: int, seed: int) -> tupl
     return obs, f"{obs.shape[0]} states of {episodes} expert episodes of {task} ({did}, seed {seed})"
 
 
-def calibration_observations(policy, episodes: int = CALIBRATION_EPISODES,
-                             seed: int = CALIBRATION_SEED) -> tuple[np.ndarray, str]:
+def calibration_observations(policy, episodes: int | None = None,
+                             seed: int | None = None) -> tuple[np.ndarray, str]:
     """States of the instructed task (nearest training task) from the local expert dataset, and a
     one-line description. TenetError "calibration data cannot be obtained: ..." if impossible."""
     task = policy.nearest.task
+    episodes = CALIBRATION_EPISODES if episodes is None else episodes
+    seed = CALIBRATION_SEED if seed is None else seed
     try:
         from tenet.suites import get_suite
 
@@ -253,8 +259,59 @@ def _channel_scales(w: np.ndarray) -> np.ndarray:
     return np.where(amax > 0, amax / QMAX, 1.0)
 
 
+def _gptq_round(w: np.ndarray, s_w: np.ndarray, x: np.ndarray, damp: float) -> np.ndarray:
+    """Integer weights q (out, in) for W ~ q * s_w that keep the layer's output on the calibration
+    inputs x (n, in) close: input columns are rounded one at a time and each rounding error is
+    pushed onto the columns not yet rounded through the inverse of H = x^T x / n (the OBQ/GPTQ
+    update, Frantar et al. 2022), so it is cancelled where the data live. damp * mean(diag H) on
+    the diagonal keeps H invertible (dead or constant inputs) and the update tame."""
+    n_in = w.shape[1]
+    hess = x.T @ x / max(x.shape[0], 1)
+    diag = np.diag(hess).copy()
+    dead = diag <= 0
+    hess[dead, dead] = 1.0
+    hess += np.eye(n_in) * damp * float(np.mean(np.diag(hess)))
+    # upper Cholesky factor of H^-1: row i gives the update of the columns after i
+    u = np.linalg.cholesky(np.linalg.inv(hess)).T
+    work = w.copy()
+    q = np.zeros_like(w)
+    for i in range(n_in):
+        col = np.clip(np.rint(work[:, i] / s_w), -QMAX, QMAX)
+        q[:, i] = col
+        err = (work[:, i] - col * s_w) / u[i, i]
+        work[:, i + 1:] -= np.outer(err, u[i, i + 1:])
+    return q
+
+
+def _requant(acc: np.ndarray, mult: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    """The rounding rule (int64 arrays): acc <= 0 ? 0 : min(127, (acc * mult + 2^(shift-1)) >> shift)."""
+    mult = mult.astype(np.int64)
+    shift = shift.astype(np.int64)
+    half = np.left_shift(np.int64(1), shift - 1)
+    pos = np.maximum(acc, 0)  # acc <= 0 gives 0 below anyway; keeps the product >= 0
+    y = np.right_shift(pos * mult + half, shift)
+    return np.where(acc > 0, np.minimum(y, QMAX), 0)
+
+
+def _input_scales(h: np.ndarray) -> np.ndarray:
+    """Per observation entry: the step of its int8 code in normalised units (range / 127). The
+    range is the entry's largest |normalised value| on the calibration states, times
+    INPUT_MARGIN, and at least INPUT_FLOOR standard deviations of the training data, so states a
+    little outside the calibration episodes (another goal, a perturbed arm) are not clamped."""
+    amax = np.abs(h).max(axis=0) * INPUT_MARGIN
+    return np.maximum(amax, INPUT_FLOOR) / QMAX
+
+
 def quantize(policy, calibration: np.ndarray, description: str = "given observations") -> QuantizedPolicy:
-    """Quantise `policy` with activation scales calibrated on `calibration` (n, obs_dim) raw observations."""
+    """Quantise `policy` with activation scales calibrated on `calibration` (n, obs_dim) raw observations.
+
+    Layer by layer, on the calibration states pushed through the integer layers already built:
+    weights rounded by _gptq_round (per-channel scales max|W[o]| / 127, as plain rounding), and
+    each bias corrected by the mean difference between the float layer on the float inputs and
+    the quantised layer on the quantised inputs (bias correction, Nagel et al. 2019), so the
+    rounding errors do not add up to a systematic offset. The first layer folds the per-entry
+    input scales into its weights (the input step is float anyway), so every observation entry
+    gets a step fitted to its own range while the hidden layers stay integer-only."""
     spec = policy.spec
     calib = np.asarray(calibration, dtype=np.float32)
     if calib.ndim != 2 or calib.shape[1] != spec.obs_dim or calib.shape[0] == 0:
@@ -263,36 +320,45 @@ def quantize(policy, calibration: np.ndarray, description: str = "given observat
     mean = np.asarray(policy.obs_mean, dtype=np.float32)
     std = np.asarray(policy.obs_std, dtype=np.float32)
     calib = np.where(np.isfinite(calib), calib, mean)
-    h = (calib.astype(np.float64) - mean) / std.astype(np.float64)  # (n, obs_dim) normalised
-    amax = float(np.abs(h).max())
-    s_x = amax / QMAX if amax > 0 else 1.0 / QMAX
-    in_mul = (1.0 / (std.astype(np.float64) * s_x)).astype(np.float32)
+    h = (calib.astype(np.float64) - mean) / std.astype(np.float64)  # (n, obs_dim) normalised, float path
+    s_in = _input_scales(h)  # (obs_dim,) per-entry input steps
+    in_mul = (1.0 / (std.astype(np.float64) * s_in)).astype(np.float32)
     if not np.all(np.isfinite(in_mul)) or not np.all(in_mul > 0):
         raise TenetError("cannot quantise the input: the normaliser gives non-finite multipliers")
+    probe = QuantizedPolicy(policy=policy, in_mean=mean, in_mul=in_mul, layers=[], calibration="", n_calibration=0)
+    xi = probe.quantize_input(calib)[:, : spec.obs_dim].astype(np.int64)  # exact int8 codes of the header
+    xq = xi * s_in  # their values, normalised units
 
     layers: list[QuantLayer] = []
     float_layers = policy.layers
+    s_x = 1.0  # scale of the integer input of the current layer (layer 0: folded into its weights)
     for k, (w, b) in enumerate(float_layers):
         w = np.asarray(w, dtype=np.float64)  # (out, in)
         b = np.asarray(b, dtype=np.float64)
         n_out, n_in = w.shape
         last = k == len(float_layers) - 1
-        s_w = _channel_scales(w)
-        qw = np.clip(np.rint(w / s_w[:, None]), -QMAX, QMAX).astype(np.int8)
+        y_float = h @ w.T + b  # float layer on float inputs: the target
+        wf = w * s_in[None, :] if k == 0 else w  # weights acting on the integer codes (times s_x)
+        s_w = _channel_scales(wf)
+        q = _gptq_round(wf, s_w, xi.astype(np.float64), GPTQ_DAMP) if WEIGHT_ROUNDING == "gptq" else \
+            np.clip(np.rint(wf / s_w[:, None]), -QMAX, QMAX)
+        qw = q.astype(np.int8)
+        y_quant = (xi.astype(np.float64) @ q.T) * (s_x * s_w) + b
+        b_corr = b + (y_float - y_quant).mean(axis=0) if BIAS_CORRECTION else b
         w_pad = np.zeros((n_out, padded(n_in)), dtype=np.int8)
         w_pad[:, :n_in] = qw
         # bias at the accumulator's scale, clipped so that no input can overflow int32
         bound = INT32_MAX - QMAX * np.abs(qw.astype(np.int64)).sum(axis=1)
-        qb_real = np.rint(b / (s_x * s_w))
+        qb_real = np.rint(b_corr / (s_x * s_w))
         qb = np.clip(qb_real, -bound, bound).astype(np.int64)
         clipped = int(np.count_nonzero(qb != qb_real))
-        h = h @ w.T + b  # float calibration forward (float64)
+        acc = xi @ qw.astype(np.int64).T + qb  # the integer layer on the calibration codes
         if last:
             deq = (s_x * s_w).astype(np.float32)
             layers.append(QuantLayer(w=w_pad, b=qb.astype(np.int32), n_in=n_in, in_scale=s_x, w_scale=s_w,
                                      deq=deq, bias_clipped=clipped))
         else:
-            h = np.maximum(h, 0.0)
+            h = np.maximum(y_float, 0.0)
             hmax = float(h.max())
             s_y = hmax / QMAX if hmax > 0 else 1.0
             pairs = [multiplier_shift(s_x * sw / s_y) for sw in s_w]
@@ -300,9 +366,10 @@ def quantize(policy, calibration: np.ndarray, description: str = "given observat
             shift = np.array([p[1] for p in pairs], dtype=np.uint8)
             layers.append(QuantLayer(w=w_pad, b=qb.astype(np.int32), n_in=n_in, in_scale=s_x, w_scale=s_w,
                                      mult=mult, shift=shift, out_scale=s_y, bias_clipped=clipped))
+            xi = _requant(acc, mult, shift)
             s_x = s_y
     return QuantizedPolicy(policy=policy, in_mean=mean, in_mul=in_mul, layers=layers,
-                           calibration=description, n_calibration=int(calib.shape[0]))
+                           calibration=description, n_calibration=int(calib.shape[0]), in_scales=s_in)
 
 
 def quantize_policy(policy, calibration: np.ndarray | None = None) -> QuantizedPolicy:
@@ -350,7 +417,9 @@ def task_context(q: QuantizedPolicy, index: int) -> dict:
         else:
             d["deq"] = c_array(l.deq)
         layers.append(d)
-    scales = [f"input {q.in_scale:.6g}"] + [f"h{k} {l.out_scale:.6g}" for k, l in enumerate(q.layers) if l.relu]
+    s_in = q.in_scales if q.in_scales is not None else np.array([q.layers[0].in_scale])
+    scales = [f"input {float(np.min(s_in)):.6g}..{float(np.max(s_in)):.6g} per entry (normalised units)"]
+    scales += [f"h{k} {l.out_scale:.6g}" for k, l in enumerate(q.layers) if l.relu]
     p = q.policy
     return {
         "index": index,

@@ -185,7 +185,8 @@ def test_real_expert_calibration_and_inputs(tmp_path, ckpt):
     base = instantiate(ckpt, "reach the goal", embedding=unit(1))
     policy = dataclasses.replace(base, nearest=Nearest(task="reach-v3", text="reach the goal", cosine=1.0))
     obs, note = quantize.calibration_observations(policy)
-    assert obs.shape[1] == 39 and obs.shape[0] > 50 and "reach-v3" in note and "4 expert episodes" in note
+    assert obs.shape[1] == 39 and obs.shape[0] > 50 and "reach-v3" in note
+    assert f"{quantize.CALIBRATION_EPISODES} expert episodes" in note
     again, _ = quantize.calibration_observations(policy)
     np.testing.assert_array_equal(obs, again)  # deterministic
     q = quantize.quantize_policy(policy)
@@ -226,6 +227,66 @@ def test_requantisation_constants(quantized):
         mult, shift = quantize.multiplier_shift(m)
         assert 1 <= shift <= 62 and 0 < mult < 2**31
         assert abs(mult * 2.0**-shift / m - 1) < 2**-29 or m < 2**-32
+
+
+def _float_error(q, policy, obs: np.ndarray) -> float:
+    return float(np.abs(q.act(obs) - policy.reference_act(obs)).mean())
+
+
+def test_gptq_and_bias_correction_beat_plain_rounding(policy, monkeypatch):
+    """Error-feedback rounding plus bias correction must be closer to the float policy than
+    nearest rounding, on held-out states (not the calibration ones), while every weight stays a
+    per-channel int8 with the plain-rounding scale and within one step of the plain rounding's
+    neighbourhood of the weight (|q - W / s| <= a few steps)."""
+    def states(n: int, seed: int) -> np.ndarray:  # correlated entries, as real states are (6-d latent)
+        rng = np.random.default_rng(seed)
+        mix = np.random.default_rng(0).normal(size=(6, policy.spec.obs_dim))
+        return (policy.obs_mean + policy.obs_std * (rng.normal(size=(n, 6)) @ mix)).astype(np.float32)
+
+    calib, held = states(400, 1), states(800, 21)
+    smart = quantize.quantize(policy, calib, "test")
+    monkeypatch.setattr(quantize, "WEIGHT_ROUNDING", "nearest")
+    monkeypatch.setattr(quantize, "BIAS_CORRECTION", False)
+    plain = quantize.quantize(policy, calib, "test")
+    e_smart, e_plain = _float_error(smart, policy, held), _float_error(plain, policy, held)
+    print(f"mean |a_int8 - a_f32| on held-out states: plain {e_plain:.5f}, gptq + bias correction {e_smart:.5f}")
+    assert e_smart < e_plain
+    for ls, lp in zip(smart.layers, plain.layers):
+        np.testing.assert_array_equal(ls.w_scale, lp.w_scale)
+        assert np.abs(ls.w.astype(int) - lp.w.astype(int)).max() <= 16  # a correction, not new weights
+        assert np.abs(ls.w.astype(int)).max() <= 127
+
+
+def test_gptq_round_cancels_error_where_the_data_are():
+    """Layer-level: on held-out inputs from the calibration's distribution (correlated entries),
+    the output error of error-feedback rounding is well below nearest rounding's."""
+    rng = np.random.default_rng(5)
+    mix = rng.normal(size=(8, 40))
+    x_cal, x_new = rng.normal(size=(500, 8)) @ mix, rng.normal(size=(500, 8)) @ mix
+    w = rng.normal(size=(64, 40))
+    s_w = np.abs(w).max(axis=1) / 127
+    q_gptq = quantize._gptq_round(w, s_w, x_cal, quantize.GPTQ_DAMP)
+    q_near = np.clip(np.rint(w / s_w[:, None]), -127, 127)
+    err = lambda q: np.linalg.norm(x_new @ (w - q * s_w[:, None]).T)
+    print(f"output error on held-out inputs: nearest {err(q_near):.4f}, gptq {err(q_gptq):.4f}")
+    assert err(q_gptq) < 0.7 * err(q_near)
+    assert np.all(q_gptq == np.rint(q_gptq)) and np.abs(q_gptq).max() <= 127
+
+
+def test_input_steps_per_entry(policy):
+    """One input step per observation entry: range = max(calibration max |normalised|, floor)."""
+    obs = synthetic_obs(policy, 300, 2)
+    obs[:, 3] = policy.obs_mean[3]  # a constant entry: the floor applies
+    obs[:, 4] = policy.obs_mean[4] + 6 * policy.obs_std[4] * np.sign(np.arange(300) % 2 - 0.5)  # wide: +-6 std
+    q = quantize.quantize(policy, obs, "test")
+    h = np.abs((obs.astype(np.float64) - policy.obs_mean) / policy.obs_std).max(axis=0)
+    want = np.maximum(h * quantize.INPUT_MARGIN, quantize.INPUT_FLOOR) / 127
+    np.testing.assert_allclose(q.in_scales, want, rtol=1e-12)
+    assert q.in_scales[3] == quantize.INPUT_FLOOR / 127 and q.in_scales[4] > 5.9 / 127
+    np.testing.assert_allclose(q.in_mul, (1 / (policy.obs_std.astype(np.float64) * want)).astype(np.float32))
+    assert q.layers[0].in_scale == 1.0  # the steps live in the first layer's weights
+    x = q.quantize_input(obs)
+    assert np.abs(x[:, 4]).max() == 127 and np.all(x[:, 3] == 0)
 
 
 def test_weight_budget_and_determinism(policy, quantized):
