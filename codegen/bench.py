@@ -18,6 +18,7 @@ by firmware_examples/ (tools/mcu_report.py).
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import platform
@@ -144,19 +145,17 @@ def hz(args) -> dict:
         cpol8 = cpolicy.load_header(header8)
 
     rows: dict[str, dict] = {}
-    c_calls = max(args.calls * 10, 1000)
-    c_rep = min(max(args.repeats * 3, 5), 1000)
+    # short windows (~5 ms) and many of them: the median shrugs off the odd preemption
+    c_calls = max(args.calls, 1000)
+    c_rep = min(max(args.repeats * 30, 50), 1000)
     rows["C float32, C loop"] = c_loop(bench_exe, c_calls, c_rep)
 
     state = {"k": 0}
-
-    def next_obs() -> np.ndarray:
-        state["k"] = (state["k"] + 1) & 63
-        return obs_table[state["k"]]
-
-    rows["C float32, cffi"] = median_us(lambda: cpol(next_obs()), args.calls, args.repeats)
+    obs_rows = [np.ascontiguousarray(o) for o in obs_table]
+    rotate = itertools.cycle(obs_rows)  # the cheapest way to vary the input: what is timed is the call
+    rows["C float32, cffi"] = median_us(lambda: cpol(next(rotate)), args.calls, args.repeats)
     rows["C int8, C loop"] = c_loop(bench8_exe, c_calls, c_rep)
-    rows["C int8, cffi"] = median_us(lambda: cpol8(next_obs()), args.calls, args.repeats)
+    rows["C int8, cffi"] = median_us(lambda: cpol8(next(rotate)), args.calls, args.repeats)
 
     tp = policy.torch_policy().eval()
     obs_t = [torch.from_numpy(o[None].copy()) for o in obs_table]
