@@ -46,12 +46,26 @@ add_test(NAME kernels_f32_O2_O3_bit_identical
                  -P ${RUNTIME_DIR}/tests/compare_digests.cmake)
 
 # int8: one test source, built as every kernel path; all must print the same digest.
-#   O2            the portable loop (-DTENET_S8_NO_SIMD), -O2
+#   O2            the portable loop (-DTENET_S8_NO_SIMD -DTENET_S8_NO_HOST), -O2
 #   O3            this build's flags at -O3 (with TENET_NATIVE: the host's SIMD path)
 #   native        -O3 -march=native whatever TENET_NATIVE says: on x86 with AVX-512 VNNI the
 #                 vpdpbusd intrinsics (the test prints the path it ran)
 #   dsp_emulated  the SXTB16/SMLAD loop on host emulations of the instructions (TENET_S8_EMULATE_DSP)
-foreach(variant O2 O3 native dsp_emulated)
+#   host_*        the blocked host loop of 64-bit hosts without AVX-512 VNNI (TENET_S8_NO_SIMD), as
+#                 compilers auto-vectorise it: -march=native, haswell (AVX2) and x86-64 (SSE2) when
+#                 the compiler accepts the flag
+include(CheckCCompilerFlag)
+set(_s8_variants O2 O3 native dsp_emulated host_native)
+foreach(_arch haswell x86-64)
+  string(MAKE_C_IDENTIFIER "${_arch}" _arch_id)
+  check_c_compiler_flag(-march=${_arch} TENET_CC_MARCH_${_arch_id})
+  if(TENET_CC_MARCH_${_arch_id})
+    list(APPEND _s8_variants host_${_arch_id})
+    set(_s8_march_host_${_arch_id} ${_arch})
+  endif()
+endforeach()
+set(_s8_march_host_native native)
+foreach(variant ${_s8_variants})
   add_executable(test_kernels_s8_${variant} ${RUNTIME_DIR}/tests/test_kernels_s8.c)
   target_include_directories(test_kernels_s8_${variant} PRIVATE ${RUNTIME_DIR})
   if(variant STREQUAL "dsp_emulated")
@@ -59,6 +73,10 @@ foreach(variant O2 O3 native dsp_emulated)
     target_compile_definitions(test_kernels_s8_${variant} PRIVATE TENET_S8_EMULATE_DSP)
   elseif(variant STREQUAL "O2")
     target_compile_options(test_kernels_s8_${variant} PRIVATE -O2 ${TENET_WARN} ${TENET_FP})
+    target_compile_definitions(test_kernels_s8_${variant} PRIVATE TENET_S8_NO_SIMD TENET_S8_NO_HOST)
+  elseif(variant MATCHES "^host_")
+    target_compile_options(test_kernels_s8_${variant} PRIVATE -O3 ${TENET_WARN} -ffp-contract=off -fno-fast-math
+                           -march=${_s8_march_${variant}})
     target_compile_definitions(test_kernels_s8_${variant} PRIVATE TENET_S8_NO_SIMD)
   elseif(variant STREQUAL "native")
     target_compile_options(test_kernels_s8_${variant} PRIVATE -O3 ${TENET_WARN} -ffp-contract=off -fno-fast-math
@@ -69,7 +87,10 @@ foreach(variant O2 O3 native dsp_emulated)
   add_test(NAME kernels_s8_${variant} COMMAND test_kernels_s8_${variant})
   set_tests_properties(kernels_s8_${variant} PROPERTIES PASS_REGULAR_EXPRESSION "TENET KERNEL TESTS PASSED")
 endforeach()
-foreach(other O3 native dsp_emulated)
+foreach(other ${_s8_variants})
+  if(other STREQUAL "O2")
+    continue()
+  endif()
   add_test(NAME kernels_s8_portable_${other}_bit_identical
            COMMAND ${CMAKE_COMMAND} -DA=$<TARGET_FILE:test_kernels_s8_O2> -DB=$<TARGET_FILE:test_kernels_s8_${other}>
                    -P ${RUNTIME_DIR}/tests/compare_digests.cmake)

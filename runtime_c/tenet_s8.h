@@ -52,6 +52,13 @@
  *       the unsigned one as w + 128 (w ^ 0x80), and 128 * sum_i x[i] is subtracted.
  *       Requantisation, input quantisation and dequantisation run 16 lanes at a time; stack:
  *       512 bytes of sums. TENET_S8_NO_SIMD avoids this path;
+ *   64-bit hosts without the above (UINTPTR_MAX > 2^32 - 1: AVX2/SSE2-only x86, AArch64 such as
+ *       Raspberry Pi, Jetson, Apple), or anywhere with TENET_S8_FORCE_HOST: a portable C loop
+ *       written for auto-vectorisation (no intrinsics): blocks of 16 outputs, per group of four
+ *       inputs one elementwise pass over the block's 64 contiguous weight bytes times the
+ *       inputs repeated (int16 products, int32 per-byte sums). Stack: 384 bytes (256 of sums,
+ *       128 of repeated inputs) plus 64 of block results. TENET_S8_NO_HOST avoids this path
+ *       (TENET_S8_NO_SIMD alone leaves it on);
  *   otherwise: the portable loop, tenet_dot_s8_ref per output.
  *   Every path sums the same exact integer products (int32 wrap-around of intermediate sums
  *   cancels exactly: the final sum is in range), so every path gives the same bits.
@@ -83,6 +90,12 @@
 #include <immintrin.h>
 #else
 #define TENET_S8_AVX512 0
+#endif
+#if !TENET_S8_DSP && !TENET_S8_AVX512 && !defined(TENET_S8_NO_HOST) && \
+    (defined(TENET_S8_FORCE_HOST) || (defined(UINTPTR_MAX) && UINTPTR_MAX > 0xffffffffu))
+#define TENET_S8_HOST 1 /* portable C blocked loop that compilers vectorise (64-bit hosts) */
+#else
+#define TENET_S8_HOST 0
 #endif
 
 /* C99 compile-time checks: binary32 floats, two's-complement fixed-width integers. */
@@ -419,6 +432,58 @@ static inline void tenet_s8_requant16(__m512i acc, const int32_t *TENET_S8_RESTR
 }
 #endif
 
+#if TENET_S8_HOST
+/* Outputs per block of the host loop: 16 outputs = 64 weight bytes per group of four inputs. */
+#define TENET_S8_HOST_BLOCK 16
+
+/* sums[k] = b[k] + sum_i x[i] W[k][i] for the nb (<= TENET_S8_HOST_BLOCK) consecutive outputs
+ * whose first weight word is at p, groups gstep = 4 * n_out bytes apart (INTERLEAVED LAYOUT).
+ * a[4k + j] collects the products of input 4g + j and output k: each group of four inputs is
+ * one elementwise pass over 4 * nb contiguous weight bytes and xp (the four inputs repeated),
+ * which gcc and clang vectorise (SSE2/AVX2/NEON). Every product fits int16 (127 * 127 < 2^15);
+ * the int32 partial sums cannot overflow (see accumulation above), so the result is the
+ * reference's. */
+static inline void tenet_s8_host_sums(const int8_t *TENET_S8_RESTRICT x, size_t row,
+                                      const int8_t *TENET_S8_RESTRICT p, size_t gstep, size_t nb,
+                                      const int32_t *TENET_S8_RESTRICT b, int32_t *TENET_S8_RESTRICT sums)
+{
+    int32_t a[4 * TENET_S8_HOST_BLOCK];
+    int16_t xp[4 * TENET_S8_HOST_BLOCK];
+    size_t g, k;
+    for (k = 0; k < 4u * nb; ++k) {
+        a[k] = 0;
+    }
+    for (g = 0; g < row; g += 4u, p += gstep) {
+        const int16_t x0 = x[g], x1 = x[g + 1u], x2 = x[g + 2u], x3 = x[g + 3u];
+        for (k = 0; k < nb; ++k) {
+            xp[4u * k] = x0;
+            xp[4u * k + 1u] = x1;
+            xp[4u * k + 2u] = x2;
+            xp[4u * k + 3u] = x3;
+        }
+        for (k = 0; k < 4u * nb; ++k) {
+            a[k] += (int16_t)(xp[k] * p[k]);
+        }
+    }
+    for (k = 0; k < nb; ++k) {
+        sums[k] = b[k] + a[4u * k] + a[4u * k + 1u] + a[4u * k + 2u] + a[4u * k + 3u];
+    }
+}
+
+/* The sums of all n_out outputs, one block at a time (the last one may be shorter). */
+static inline void tenet_s8_host_all(const int8_t *TENET_S8_RESTRICT x, size_t row,
+                                     const int8_t *TENET_S8_RESTRICT w, const int32_t *TENET_S8_RESTRICT b,
+                                     size_t n_out, int32_t *TENET_S8_RESTRICT sums, size_t o)
+{
+    const size_t nb = n_out - o < TENET_S8_HOST_BLOCK ? n_out - o : TENET_S8_HOST_BLOCK;
+    if (nb == TENET_S8_HOST_BLOCK) { /* a constant trip count: fully vectorised */
+        tenet_s8_host_sums(x, row, w + 4u * o, 4u * n_out, TENET_S8_HOST_BLOCK, b + o, sums);
+    } else {
+        tenet_s8_host_sums(x, row, w + 4u * o, 4u * n_out, nb, b + o, sums);
+    }
+}
+#endif
+
 /* Hidden dense layer: y[o] = requant_relu(b[o] + sum_i x[i] * W[o][i], mult[o], shift[o]).
  * x has `row` entries (row % 4 == 0, the ones past n_in are multiplied by zero weights but
  * must be initialised); w in the INTERLEAVED LAYOUT. scratch: row/2 words, used by the DSP
@@ -443,6 +508,16 @@ static inline void tenet_dense_relu_s8(const int8_t *TENET_S8_RESTRICT x, size_t
         for (v = 0; 16u * v < n; ++v) {
             tenet_s8_requant16(acc[v], mult + o + 16u * v, shift + o + 16u * v, n - 16u * v < 16u ? n - 16u * v : 16u,
                                y + o + 16u * v);
+        }
+    }
+#elif TENET_S8_HOST
+    int32_t sums[TENET_S8_HOST_BLOCK];
+    size_t k;
+    (void)scratch;
+    for (o = 0; o < n_out; o += TENET_S8_HOST_BLOCK) {
+        tenet_s8_host_all(x, row, w, b, n_out, sums, o);
+        for (k = 0; k < TENET_S8_HOST_BLOCK && o + k < n_out; ++k) {
+            y[o + k] = tenet_requant_relu_s8(sums[k], mult[o + k], shift[o + k]);
         }
     }
 #elif TENET_S8_DSP
@@ -481,6 +556,18 @@ static inline void tenet_dense_out_s8(const int8_t *TENET_S8_RESTRICT x, size_t 
             __m512 f = _mm512_mul_ps(_mm512_cvtepi32_ps(sums[v]), _mm512_maskz_loadu_ps(k, scale + o + 16u * v));
             f = _mm512_min_ps(_mm512_max_ps(f, _mm512_set1_ps(-1.0f)), _mm512_set1_ps(1.0f)); /* never NaN */
             _mm512_mask_storeu_ps(act + o + 16u * v, k, f);
+        }
+    }
+#elif TENET_S8_HOST
+    int32_t sums[TENET_S8_HOST_BLOCK];
+    size_t k;
+    float v;
+    (void)scratch;
+    for (o = 0; o < n_out; o += TENET_S8_HOST_BLOCK) {
+        tenet_s8_host_all(x, row, w, b, n_out, sums, o);
+        for (k = 0; k < TENET_S8_HOST_BLOCK && o + k < n_out; ++k) {
+            v = (float)sums[k] * scale[o + k];
+            act[o + k] = v > 1.0f ? 1.0f : (v < -1.0f ? -1.0f : v);
         }
     }
 #else

@@ -142,7 +142,8 @@ def host_has_avx512_vnni() -> bool:
     return all(f"#define {m} 1" in out for m in ("__AVX512F__", "__AVX512BW__", "__AVX512VL__", "__AVX512VNNI__"))
 
 
-@pytest.mark.parametrize("defines", [("-DTENET_POLICY__S8_NO_SIMD",), ("-DTENET_POLICY__S8_EMULATE_DSP",),
+@pytest.mark.parametrize("defines", [("-DTENET_POLICY__S8_NO_SIMD", "-DTENET_POLICY__S8_NO_HOST"),
+                                     ("-DTENET_POLICY__S8_EMULATE_DSP",),
                                      ("-march=native",)], ids=["portable", "dsp-emulated", "native"])
 def test_every_integer_matches_numpy(tmp_path, quantized, policy, defines):
     """Every path (portable loop, DSP loop on emulated instructions, and with -march=native the
@@ -151,11 +152,43 @@ def test_every_integer_matches_numpy(tmp_path, quantized, policy, defines):
     obs = np.concatenate([synthetic_obs(policy, 1500, 3), adversarial_obs(policy), recorded_obs()])
     check_all_bits(run_internals(tmp_path, header, obs, defines, opt="-O3"), quantized, obs, "+".join(defines))
     assert "TENET_POLICY__S8_DSP" in header.read_text()
+    want = {"-DTENET_POLICY__S8_NO_SIMD": "portable", "-DTENET_POLICY__S8_EMULATE_DSP": "dsp",
+            "-march=native": "avx512" if host_has_avx512_vnni() else "host"}[defines[0]]
+    assert selected_path(tmp_path, header, defines) == want  # 64-bit host: never the slow loop by default
     if defines == ("-march=native",) and host_has_avx512_vnni():
         # the SIMD path really was compiled in: its intrinsics are in the object
         exe = tmp_path / "internals1gcc-O3"  # run_internals names it after its options
         dis = subprocess.run(["objdump", "-d", str(exe)], capture_output=True, text=True).stdout
         assert "vpdpbusd" in dis
+
+
+def selected_path(tmp_path: Path, header: Path, flags: tuple[str, ...]) -> str:
+    """Which kernel path gcc's preprocessor picks for the header with these flags."""
+    src = tmp_path / "which.c"
+    src.write_text(f'#include "{header.name}"\n')
+    out = subprocess.run(["gcc", *STRICT, *flags, "-dM", "-E", f"-I{tmp_path}", str(src)], capture_output=True,
+                         text=True, check=True).stdout
+    on = {m for m in ("DSP", "AVX512", "HOST") if f"#define TENET_POLICY__S8_{m} 0" not in out}
+    return {frozenset({"DSP"}): "dsp", frozenset({"AVX512"}): "avx512", frozenset({"HOST"}): "host",
+            frozenset(): "portable"}.get(frozenset(on), "+".join(sorted(on)))
+
+
+def gcc_accepts(flag: str) -> bool:
+    return subprocess.run(["gcc", flag, "-E", "-x", "c", "/dev/null"], capture_output=True).returncode == 0
+
+
+@pytest.mark.parametrize("march", ["haswell", "x86-64"])
+def test_host_loop_matches_numpy(tmp_path, quantized, policy, march):
+    """The auto-vectorised host loop of 64-bit hosts without AVX-512 VNNI (AVX2 at -march=haswell,
+    SSE2 at -march=x86-64), gcc and clang at -O3, against the numpy reference."""
+    if not gcc_accepts(f"-march={march}"):
+        pytest.skip(f"gcc does not accept -march={march} (not an x86 host)")
+    header = write_header(tmp_path, quantized)
+    flags = (f"-march={march}", "-DTENET_POLICY__S8_NO_SIMD")
+    assert selected_path(tmp_path, header, flags) == "host"
+    obs = np.concatenate([synthetic_obs(policy, 1000, 9), adversarial_obs(policy, 300), recorded_obs()])
+    for cc in ("gcc", "clang") if shutil.which("clang") else ("gcc",):
+        check_all_bits(run_internals(tmp_path, header, obs, flags, cc=cc, opt="-O3"), quantized, obs, f"{cc} {march}")
 
 
 def test_cffi_actions_match_numpy_bit_for_bit(tmp_path, quantized, policy):

@@ -3,9 +3,11 @@
  *   test_kernels_s8            run every check, print each mismatch, exit 1 on any failure
  *   test_kernels_s8 --digest   hash of the exact output bits of a fixed 39-256-128-4 workload
  *
- * Built several ways by CMake: the portable loop at -O2/-O3 (-DTENET_S8_NO_SIMD), -DTENET_S8_EMULATE_DSP
- * (the SXTB16/SMLAD loop on portable emulations of the instructions) and -O3 -march=native (the
- * AVX-512 VNNI path where the CPU has it); ctest requires identical digests. Tolerance: 0 LSB
+ * Built several ways by CMake: the portable loop at -O2 (-DTENET_S8_NO_SIMD -DTENET_S8_NO_HOST),
+ * -DTENET_S8_EMULATE_DSP (the SXTB16/SMLAD loop on portable emulations of the instructions),
+ * -O3 -march=native (the AVX-512 VNNI path where the CPU has it) and the blocked host loop of
+ * 64-bit hosts auto-vectorised at -march=native/haswell/x86-64 (-DTENET_S8_NO_SIMD); ctest
+ * requires identical digests. Tolerance: 0 LSB
  * everywhere. Weights are written here in the logical (out, in) order and packed into the
  * INTERLEAVED LAYOUT by this file's own packer; the path under test is compared with an independent
  * int64 computation on the logical weights, and the rounding rules with hand-made cases.
@@ -27,6 +29,8 @@ static const char *path_name(void)
     return TENET_S8_DSP == 1 ? "dsp" : "dsp-emulated";
 #elif TENET_S8_AVX512
     return "avx512-vnni";
+#elif TENET_S8_HOST
+    return "host";
 #else
     return "portable";
 #endif
@@ -296,6 +300,8 @@ int main(int argc, char **argv)
     check_dense(100, 37, 20u, 2);
     check_dense(64, 300, 21u, 0);  /* two chunks of 128 outputs and 44 more */
     check_dense(64, 300, 22u, 2);
+    check_dense(256, 33, 23u, 0);  /* host loop: two full blocks and a one-output tail */
+    check_dense(256, 33, 24u, 3);
     check_requant();
     check_requant_layer();
     check_input();
