@@ -52,8 +52,8 @@ add_test(NAME kernels_f32_O2_O3_bit_identical
 #                 vpdpbusd intrinsics (the test prints the path it ran)
 #   dsp_emulated  the SXTB16/SMLAD loop on host emulations of the instructions (TENET_S8_EMULATE_DSP)
 #   host_*        the blocked host loop of 64-bit hosts without AVX-512 VNNI (TENET_S8_NO_SIMD), as
-#                 compilers auto-vectorise it: -march=native, haswell (AVX2) and x86-64 (SSE2) when
-#                 the compiler accepts the flag
+#                 compilers auto-vectorise it (TENET_S8_FORCE_HOST): -march=native, haswell (AVX2)
+#                 and x86-64 (SSE2) when the compiler accepts the flag
 include(CheckCCompilerFlag)
 set(_s8_variants O2 O3 native dsp_emulated host_native)
 foreach(_arch haswell x86-64)
@@ -77,7 +77,7 @@ foreach(variant ${_s8_variants})
   elseif(variant MATCHES "^host_")
     target_compile_options(test_kernels_s8_${variant} PRIVATE -O3 ${TENET_WARN} -ffp-contract=off -fno-fast-math
                            -march=${_s8_march_${variant}})
-    target_compile_definitions(test_kernels_s8_${variant} PRIVATE TENET_S8_NO_SIMD)
+    target_compile_definitions(test_kernels_s8_${variant} PRIVATE TENET_S8_NO_SIMD TENET_S8_FORCE_HOST)
   elseif(variant STREQUAL "native")
     target_compile_options(test_kernels_s8_${variant} PRIVATE -O3 ${TENET_WARN} -ffp-contract=off -fno-fast-math
                            -march=native)

@@ -52,8 +52,9 @@
  *       the unsigned one as w + 128 (w ^ 0x80), and 128 * sum_i x[i] is subtracted.
  *       Requantisation, input quantisation and dequantisation run 16 lanes at a time; stack:
  *       512 bytes of sums. TENET_S8_NO_SIMD avoids this path;
- *   64-bit hosts without the above (UINTPTR_MAX > 2^32 - 1: AVX2/SSE2-only x86, AArch64 such as
- *       Raspberry Pi, Jetson, Apple), or anywhere with TENET_S8_FORCE_HOST: a portable C loop
+ *   64-bit hosts without the above built with AVX2 (x86, e.g. -march=haswell) or for AArch64
+ *       (NEON: Raspberry Pi, Jetson, Apple), or anywhere with TENET_S8_FORCE_HOST (SSE2-only
+ *       x86-64 builds measured no faster than the portable loop, so not by default): a C loop
  *       written for auto-vectorisation (no intrinsics): blocks of 16 outputs, per group of four
  *       inputs one elementwise pass over the block's 64 contiguous weight bytes times the
  *       inputs repeated (int16 products, int32 per-byte sums). Stack: 384 bytes (256 of sums,
@@ -92,7 +93,8 @@
 #define TENET_S8_AVX512 0
 #endif
 #if !TENET_S8_DSP && !TENET_S8_AVX512 && !defined(TENET_S8_NO_HOST) && \
-    (defined(TENET_S8_FORCE_HOST) || (defined(UINTPTR_MAX) && UINTPTR_MAX > 0xffffffffu))
+    (defined(TENET_S8_FORCE_HOST) || \
+     (defined(UINTPTR_MAX) && UINTPTR_MAX > 0xffffffffu && (defined(__AVX2__) || defined(__aarch64__))))
 #define TENET_S8_HOST 1 /* portable C blocked loop that compilers vectorise (64-bit hosts) */
 #else
 #define TENET_S8_HOST 0

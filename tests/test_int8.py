@@ -180,11 +180,11 @@ def gcc_accepts(flag: str) -> bool:
 @pytest.mark.parametrize("march", ["haswell", "x86-64"])
 def test_host_loop_matches_numpy(tmp_path, quantized, policy, march):
     """The auto-vectorised host loop of 64-bit hosts without AVX-512 VNNI (AVX2 at -march=haswell,
-    SSE2 at -march=x86-64), gcc and clang at -O3, against the numpy reference."""
+    SSE2 at -march=x86-64, forced: not the default there), gcc and clang at -O3, against numpy."""
     if not gcc_accepts(f"-march={march}"):
         pytest.skip(f"gcc does not accept -march={march} (not an x86 host)")
     header = write_header(tmp_path, quantized)
-    flags = (f"-march={march}", "-DTENET_POLICY__S8_NO_SIMD")
+    flags = (f"-march={march}", "-DTENET_POLICY__S8_NO_SIMD", *(("-DTENET_POLICY__S8_FORCE_HOST",) if march == "x86-64" else ()))
     assert selected_path(tmp_path, header, flags) == "host"
     obs = np.concatenate([synthetic_obs(policy, 1000, 9), adversarial_obs(policy, 300), recorded_obs()])
     for cc in ("gcc", "clang") if shutil.which("clang") else ("gcc",):
