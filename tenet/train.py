@@ -132,7 +132,7 @@ def train(args: TrainArgs, command: str) -> Path:
     import torch
 
     from tenet.checkpoint import save_checkpoint
-    from tenet.cli import limit_threads
+    from tenet.cli import keep_freed_memory, limit_threads
     from tenet.data import load_demos
     from tenet.hypernet import HyperConfig, TeNet
     from tenet.policy import PolicySpec, batched_forward
@@ -146,6 +146,7 @@ def train(args: TrainArgs, command: str) -> Path:
     if args.steps <= 0 or episodes <= 0 or args.batch_per_task <= 0 or args.tasks_per_step <= 0:
         raise TenetError("--steps, --episodes, --batch-per-task and --tasks-per-step must be positive")
     limit_threads(args.threads)
+    keep_freed_memory()  # ~10% less CPU per step: no page faults re-mapping the same activations
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
 

@@ -151,3 +151,16 @@ def test_beta_nll_changes_the_weighting_but_still_learns(tiny_ckpt, tmp_path):
     assert history[-1]["loss/mse"] < 0.5 * history[0]["loss/mse"]
     plain = tensors(tiny_ckpt)  # same seed and data, plain NLL
     assert not np.array_equal(plain["model.head.weight"], tensors(out)["model.head.weight"])
+
+
+def test_keep_freed_memory_is_harmless_and_says_whether_it_applied():
+    import sys
+
+    from tenet.cli import keep_freed_memory
+
+    applied = keep_freed_memory()
+    assert isinstance(applied, bool)
+    if sys.platform.startswith("linux"):
+        import platform
+
+        assert applied == (platform.libc_ver()[0] == "glibc")
