@@ -241,3 +241,21 @@ def test_bad_plot_requests_fail_before_evaluating(ckpts, tmp_path, monkeypatch, 
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
     assert not list(tmp_path.iterdir())
+
+
+# -- training -------------------------------------------------------------------------------------
+
+def test_train_on_a_return_suite_collects_and_scores_by_return(cache, short_expert, tmp_path):
+    from tenet.checkpoint import load_checkpoint
+    from tenet.train import main as train_main
+
+    out = tmp_path / "cheetah-dir.safetensors"
+    assert run(train_main, ["--suite", "cheetah-dir", "--episodes", "1", "--steps", "4", "--eval-every", "2",
+                            "--eval-episodes", "1", "--batch-per-task", "4", "--workers", "1", "--no-progress",
+                            "--out", str(out)]) == 0
+    ckpt = load_checkpoint(out)
+    assert (ckpt.spec.obs_dim, ckpt.spec.act_dim) == SHAPES["cheetah-dir"] and ckpt.suite == "cheetah-dir"
+    history = ckpt.metrics["history"]
+    quick = [h["eval/return"] for h in history if "eval/return" in h]
+    assert quick and all(np.isfinite(quick)) and not any("eval/success" in h for h in history)
+    assert set(ckpt.metrics["expert_return"]) == {"dir+1", "dir-1"}
