@@ -1,7 +1,8 @@
 """Expert demonstrations: collect (cached, resumable, optionally DART-noised) and load as arrays.
 
 Collection runs each task's expert for `episodes_per_task` episodes (episode k of a task uses
-train variation k mod n_variations), stopping at the first success, the env's own termination
+train variation k mod n_variations), stopping `suite.post_success_steps` steps after the first
+success (Meta-World: 20, so the demos show what to do at the goal), at the env's own termination
 (a fallen ant) or after max_steps. Which episodes training keeps is the suite's call: success
 suites (Meta-World) keep successful ones, return suites (locomotion, `suite.metric == "return"`)
 keep every episode (`only_success=None`, the default, asks the suite). DART:
@@ -9,14 +10,14 @@ the executed action is clip(label + N(0, sigma^2), -1, 1) from a per-task seeded
 stored label stays the clean expert action clipped to [-1, 1].
 
 Cache layout (root = cache_dir()):
-    demos/<dataset name>/<task>.npz     one shard per task, written atomically; a shard that exists
+    demos/<dataset name>-vN/<task>.npz  one shard per task, written atomically; a shard that exists
                                         is done, so an interrupted collection resumes there
-    minari/tenet/<dataset name>-v0/     the assembled Minari dataset (MINARI_DATASETS_PATH =
+    minari/tenet/<dataset name>-vN/     the assembled Minari dataset (MINARI_DATASETS_PATH =
                                         cache_dir()/minari), built once every shard exists and
                                         reused afterwards, never overwritten
 
 Minari episode layout: observations (T+1, obs_dim) float64 (reset obs first), actions (T, act_dim)
-float32 (executed), rewards, terminations (True at the success step), truncations (True at
+float32 (executed), rewards, terminations (True at the last recorded step after a success), truncations (True at
 max_steps); infos are aligned with observations (T+1 rows): label_action (clean expert action at
 that observation; the last row is the label at the final observation, never executed), success
 (reached at that observation), task_index, variation. The episode's options attribute also holds
@@ -112,7 +113,7 @@ def dataset_name(suite_name: str, episodes_per_task: int, dart_sigma: float, see
 
 def dataset_id(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: int = 0,
                tasks: list[str] | None = None) -> str:
-    """The Minari id, e.g. "tenet/mt10-e40-dart0p00-s0-v0"."""
+    """The Minari id, e.g. "tenet/mt10-e40-dart0p00-s0-v1" (the suite's `dataset_version`)."""
     s = _suite(suite)
     chosen = _resolve_tasks(s, tasks)
     return f"{NAMESPACE}/{dataset_name(s.name, episodes_per_task, dart_sigma, seed, chosen, list(s.train_tasks))}-v{s.dataset_version}"
