@@ -36,6 +36,11 @@ loaded, ~20% steal; `python -m tenet.experts.mppi --suite S --goal G [--set fiel
     ant-dir      216      52.4 s, 891                  30.1 s, 837
 (v20 = mean forward velocity over the last 20 steps, the evaluation's achieved velocity.)  The
 velocity tracking is kept; returns drop 10-20% (more control effort while tracking).
+Ant-Dir on the idle machine (13 Dec 2026, one episode per direction 0 / 100 / 190 / 300 deg):
+    N=32, 5 substeps (RK4, the env's own)   11.2-11.7 CPU-s, returns 781 / 491 / 821 / 568 (mean 665)
+    N=32, 4 substeps                         9.5-10.4 CPU-s, returns 193 / 778 / 734 / 736 (mean 610)
+    N=24, 4 substeps (default)               6.9-7.2 CPU-s,  returns 702 / 737 / 721 / 349 (mean 627)
+    N=24, 4 substeps, cold_steps=0           2.3-6.2 CPU-s,  675 / 253 fell / 714 / 304 fell
 """
 
 from __future__ import annotations
@@ -80,13 +85,15 @@ class MPPIConfig:
 # DESIGN.md §4: Cheetah-Vel N=64 H=20 x2 tracks within 0.1 m/s; Cheetah-Dir needs more samples
 # (N=96) for ~1000-1370 returns; Ant-Dir N=32 H=12.  All three use 2 iterations only while the plan
 # is cold (the first 25 steps from rest) and 1 afterwards: ~45% less CPU (measurements in the
-# module docstring).  Rejected as too lossy (Dec 2026, one episode each): Euler planning for the
-# RK4 ant (4x cheaper, falls), 2 planning substeps (2.5x cheaper, erratic), H=15 cheetah / H=10 ant,
-# N=24 ant (falls).
+# module docstring).  Ant-Dir plans with N=24 and 4 RK4 substeps per control step instead of 5:
+# 7.0 CPU-s per episode instead of 11.5, mean return 627 vs 665 over four directions (idle, below).
+# Rejected as too lossy (Dec 2026): Euler / implicitfast planning for the RK4 ant (4x cheaper,
+# 308-458 or falls), 2-3 planning substeps (falls), H=15 cheetah / H=10 ant, cold_steps=0 with
+# N=24 (2 of 4 fell).
 SUITE_CONFIGS = {
     "cheetah-vel": MPPIConfig(warm_iterations=1),
     "cheetah-dir": MPPIConfig(samples=96, warm_iterations=1),
-    "ant-dir": MPPIConfig(samples=32, horizon=12, warm_iterations=1),
+    "ant-dir": MPPIConfig(samples=24, horizon=12, warm_iterations=1, plan_substeps=4),
 }
 
 
