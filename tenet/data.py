@@ -11,7 +11,10 @@ stored label stays the clean expert action clipped to [-1, 1].
 
 Cache layout (root = cache_dir()):
     demos/<dataset name>-vN/<task>.npz  one shard per task, written atomically; a shard that exists
-                                        is done, so an interrupted collection resumes there
+                                        is done, so an interrupted collection resumes there. The
+                                        name leaves out the task subset ("-t..."): a task's shard
+                                        does not depend on which other tasks were asked for (per-
+                                        task seeds), so a subset reuses the full collection's shards
     minari/tenet/<dataset name>-vN/     the assembled Minari dataset (MINARI_DATASETS_PATH =
                                         cache_dir()/minari), built once every shard exists and
                                         reused afterwards, never overwritten
@@ -117,6 +120,12 @@ def dataset_id(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed
     s = _suite(suite)
     chosen = _resolve_tasks(s, tasks)
     return f"{NAMESPACE}/{dataset_name(s.name, episodes_per_task, dart_sigma, seed, chosen, list(s.train_tasks))}-v{s.dataset_version}"
+
+
+def shard_dir(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: int = 0) -> Path:
+    """Where a task's shard lives: shared by every task subset of the same collection settings."""
+    s = _suite(suite)
+    return cache_dir() / "demos" / f"{dataset_name(s.name, episodes_per_task, dart_sigma, seed)}-v{s.dataset_version}"
 
 
 def _check_args(episodes_per_task: int, dart_sigma: float) -> None:
@@ -273,12 +282,12 @@ def collect(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: i
     minari = _use_local_minari()
     if _dataset_path(did).exists():
         return did
-    shard_dir = cache_dir() / "demos" / did.split("/", 1)[1]  # versioned, like the dataset
-    missing = [t for t in chosen if not (shard_dir / f"{t}.npz").exists()]
+    shards = shard_dir(s, episodes_per_task, dart_sigma, seed)  # versioned, like the dataset
+    missing = [t for t in chosen if not (shards / f"{t}.npz").exists()]
     if missing:
-        _collect_shards(s.name, missing, episodes_per_task, float(dart_sigma), int(seed), shard_dir,
+        _collect_shards(s.name, missing, episodes_per_task, float(dart_sigma), int(seed), shards,
                         workers, progress, total_tasks=len(chosen))
-    _assemble(minari, s, did, chosen, shard_dir, episodes_per_task, dart_sigma, seed)
+    _assemble(minari, s, did, chosen, shards, episodes_per_task, dart_sigma, seed)
     return did
 
 

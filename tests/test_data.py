@@ -32,7 +32,7 @@ def test_one_expert_episode_round_trips_through_minari(cache, suite, task):
     did = data.collect(s, 1, 0.0, 0, tasks=[task], progress=False)
     assert did.startswith(f"tenet/{suite}-e1-dart0p00-s0-t") and did.endswith(f"-v{s.dataset_version}")
     assert (cache / "minari" / did / "data" / "main_data.hdf5").is_file()
-    shard = data._shard_episodes(cache / "demos" / did[6:] / f"{task}.npz")[0]
+    shard = data._shard_episodes(data.shard_dir(s, 1, 0.0, 0) / f"{task}.npz")[0]
     (ep,) = _minari_episodes(did)
     np.testing.assert_array_equal(ep.observations, shard["obs"])  # float64, bit-identical
     np.testing.assert_array_equal(ep.actions, shard["action"])
@@ -90,7 +90,7 @@ def test_resume_reuse_and_worker_count_independence(cache):
     tasks = ["reach-v3", "drawer-close-v3"]
     did = data.collect(s, 2, 0.1, 3, tasks=tasks, progress=False)
     first = data.read_dataset(did, s, only_success=False)
-    shard_dir = cache / "demos" / did[6:]
+    shard_dir = data.shard_dir(s, 2, 0.1, 3)
     kept = shard_dir / "reach-v3.npz"
     mtime = kept.stat().st_mtime_ns
 
@@ -165,3 +165,19 @@ def test_cli_collects_and_reports(cache):
     assert out[0].startswith("dataset tenet/mt10-e1-dart0p00-s0-t")
     assert out[1].startswith("episodes 1 (1 successful), steps ")
     assert any(line.split() == ["reach-v3", "1.000"] for line in out)
+
+
+def test_a_task_subset_reuses_the_shards_of_a_larger_collection(cache, monkeypatch):
+    s = get_suite("mt10")
+    both = data.collect(s, 1, 0.0, 4, tasks=["reach-v3", "drawer-close-v3"], progress=False)
+
+    def no_collection(*args, **kwargs):
+        raise AssertionError("a shard that exists was collected again")
+
+    monkeypatch.setattr(data, "_collect_shards", no_collection)
+    one = data.collect(s, 1, 0.0, 4, tasks=["drawer-close-v3"], progress=False)
+    assert one != both
+    a, b = data.read_dataset(both, s, only_success=False), data.read_dataset(one, s, only_success=False)
+    sel = a.task_index == s.task_names.index("drawer-close-v3")
+    np.testing.assert_array_equal(a.obs[sel], b.obs)
+    np.testing.assert_array_equal(a.label[sel], b.label)

@@ -61,7 +61,7 @@ def test_locomotion_dataset_round_trip_keeps_every_episode(cache, short_expert):
     ds = minari.load_dataset(did)
     assert ds.storage.metadata["algorithm_name"] == "mppi+dart0.2"
     eps = list(ds.iterate_episodes())
-    shards = data._shard_episodes(cache / "demos" / did[6:] / "dir-1.npz")
+    shards = data._shard_episodes(data.shard_dir(s, 2, 0.2, 5) / "dir-1.npz")
     assert len(eps) == len(shards) == 2
     for ep, sh in zip(eps, shards):
         np.testing.assert_array_equal(ep.observations, sh["obs"])
