@@ -113,6 +113,8 @@ def save_checkpoint(
         **(extra or {}),
     }
     tensors = {f"model.{k}": v.detach().contiguous().clone() for k, v in model.state_dict().items()}
+    if model.cfg.head_dtype == "float16":  # the bulk of the file: half the bytes (loads back as float32)
+        tensors["model.head.weight"] = tensors["model.head.weight"].to(torch.float16)
     tensors["obs_mean"] = torch.as_tensor(np.asarray(obs_mean, dtype=np.float32))
     tensors["obs_std"] = torch.as_tensor(np.asarray(obs_std, dtype=np.float32))
     tensors["train_embeddings"] = torch.as_tensor(np.asarray(train_embeddings, dtype=np.float32))
@@ -188,12 +190,14 @@ def resolve_checkpoint(name_or_path: str) -> Path:
 
 
 def random_checkpoint(path: str | Path, suite: str = "mt10", encoder: str = "minilm", seed: int = 0,
-                      obs_dim: int = 39, act_dim: int = 4, embed_dim: int = 384) -> Path:
+                      obs_dim: int = 39, act_dim: int = 4, embed_dim: int = 384, cond_dim: int = 64,
+                      head_dtype: str = "float32") -> Path:
     """A valid, randomly initialised checkpoint for tests (no encoder or data needed)."""
     gen = torch.Generator().manual_seed(seed)
     torch.manual_seed(seed)
     spec = PolicySpec(obs_dim=obs_dim, act_dim=act_dim)
-    model = TeNet(spec, HyperConfig(embed_dim=embed_dim))
+    model = TeNet(spec, HyperConfig(embed_dim=embed_dim, cond_dim=cond_dim, head_dtype=head_dtype))
+    model.round_head_to_storage()
     texts = [f"random task {i}" for i in range(4)]
     emb = torch.nn.functional.normalize(torch.randn(len(texts), embed_dim, generator=gen), dim=-1).numpy()
     rng = np.random.default_rng(seed)

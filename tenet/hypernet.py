@@ -15,7 +15,10 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import Tensor, nn
 
+from tenet.errors import TenetError
 from tenet.policy import PolicySpec
+
+HEAD_DTYPES = ("float32", "float16")
 
 
 @dataclass(frozen=True)
@@ -28,6 +31,12 @@ class HyperConfig:
     offset_scale: float = 0.1  # initial offset std relative to the base layer's init std
     log_std_min: float = -5.0
     log_std_max: float = 1.0
+    head_dtype: str = "float32"  # how the head is stored: float32, or float16 for twice the cond_dim
+    # in the same bytes (the trained head is rounded to float16 before the final evaluation and save)
+
+    def __post_init__(self) -> None:
+        if self.head_dtype not in HEAD_DTYPES:
+            raise TenetError(f"head dtype must be one of {', '.join(HEAD_DTYPES)} (got {self.head_dtype!r})")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -41,6 +50,7 @@ class HyperConfig:
             offset_scale=float(d["offset_scale"]),
             log_std_min=float(d["log_std_min"]),
             log_std_max=float(d["log_std_max"]),
+            head_dtype=str(d.get("head_dtype", "float32")),  # format-1 checkpoints before Dec 13 lack it
         )
 
 
@@ -82,6 +92,12 @@ class TeNet(nn.Module):
         theta = self.base + self.head(c)  # (T, P)
         log_std = self.log_std_head(c).clamp(self.cfg.log_std_min, self.cfg.log_std_max)  # (T, act)
         return theta, log_std
+
+    @torch.no_grad()
+    def round_head_to_storage(self) -> None:
+        """Make the head exactly what its storage dtype will keep, so saved == evaluated."""
+        if self.cfg.head_dtype == "float16":
+            self.head.weight.copy_(self.head.weight.to(torch.float16).to(torch.float32))
 
     def generator_param_count(self) -> int:
         return sum(p.numel() for p in self.parameters())

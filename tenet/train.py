@@ -58,6 +58,9 @@ class TrainArgs:
     """hidden sizes of the generated MLP: 39-256-128-4 = 43,652 parameters on Meta-World"""
     cond_dim: int = 64
     """width of the projected text embedding g(z) (the head is cond_dim x params)"""
+    head_dtype: str = "float32"
+    """storage of the head: float32, or float16 (half the checkpoint bytes: cond_dim 128 in the
+    MT50 budget); the head is rounded to it before the final save, so the file is what was scored"""
     beta_nll: float = 0.0
     """beta-NLL weight (Seitzer et al. 2022): each term times stop-grad(sigma^(2 beta)); 0 = plain
     Gaussian NLL. A learned sigma lets hard tasks inflate it and fade from the gradient; beta > 0
@@ -134,7 +137,7 @@ def train(args: TrainArgs, command: str) -> Path:
     from tenet.checkpoint import save_checkpoint
     from tenet.cli import keep_freed_memory, limit_threads
     from tenet.data import load_demos
-    from tenet.hypernet import HyperConfig, TeNet
+    from tenet.hypernet import HEAD_DTYPES, HyperConfig, TeNet
     from tenet.policy import PolicySpec, batched_forward
     from tenet.suites import get_suite
     from tenet.text import load_encoder
@@ -145,6 +148,8 @@ def train(args: TrainArgs, command: str) -> Path:
     dart = suite.default_dart if args.dart is None else args.dart
     if args.steps <= 0 or episodes <= 0 or args.batch_per_task <= 0 or args.tasks_per_step <= 0:
         raise TenetError("--steps, --episodes, --batch-per-task and --tasks-per-step must be positive")
+    if args.head_dtype not in HEAD_DTYPES:
+        raise TenetError(f"--head-dtype must be one of {', '.join(HEAD_DTYPES)} (got {args.head_dtype!r})")
     limit_threads(args.threads)
     keep_freed_memory()  # ~10% less CPU per step: no page faults re-mapping the same activations
     torch.manual_seed(args.seed)
@@ -183,7 +188,7 @@ def train(args: TrainArgs, command: str) -> Path:
 
     # ---- model --------------------------------------------------------------------------------
     spec = PolicySpec(obs_dim=suite.obs_dim, act_dim=suite.act_dim, hidden=parse_hidden(args.hidden))
-    model = TeNet(spec, HyperConfig(embed_dim=encoder.dim, cond_dim=args.cond_dim))
+    model = TeNet(spec, HyperConfig(embed_dim=encoder.dim, cond_dim=args.cond_dim, head_dtype=args.head_dtype))
     optim = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     print(
         f"{PROG}: suite {suite.name}, {len(tasks)} tasks, {len(demos.obs)} demo states, "
@@ -238,6 +243,7 @@ def train(args: TrainArgs, command: str) -> Path:
                        f"{args.eval_episodes} ep/task)", file=sys.stderr)
     bar.close()
     train_seconds = time.time() - started
+    model.round_head_to_storage()
 
     # ---- save ---------------------------------------------------------------------------------
     metrics = {"train_seconds": round(train_seconds, 1), "final_nll": history[-1]["loss/nll"],

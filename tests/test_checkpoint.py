@@ -70,3 +70,28 @@ def test_checkpoint_file_is_safetensors_not_pickle(random_ckpt):
     assert not head.startswith(b"\x80")  # pickle protocol marker
     n = int.from_bytes(head[:8], "little")
     assert 0 < n < 10_000_000 and head[8:9] == b"{"
+
+
+def test_float16_head_halves_the_file_and_loads_what_was_saved(tmp_path):
+    from safetensors import safe_open
+
+    from tenet.checkpoint import random_checkpoint
+
+    f32 = random_checkpoint(tmp_path / "f32.safetensors", cond_dim=32)
+    f16 = random_checkpoint(tmp_path / "f16.safetensors", cond_dim=32, head_dtype="float16")
+    assert f16.stat().st_size < 0.6 * f32.stat().st_size
+    with safe_open(str(f16), framework="pt") as f:
+        assert f.get_tensor("model.head.weight").dtype == torch.float16
+    a, b = load_checkpoint(f32), load_checkpoint(f16)
+    assert b.model.cfg.head_dtype == "float16" and b.model.head.weight.dtype == torch.float32
+    # same seed: the float16 file holds exactly the float32 head rounded to float16
+    assert torch.equal(b.model.head.weight, a.model.head.weight.half().float())
+    ta, tb = a.instantiate(a.train_embeddings), b.instantiate(b.train_embeddings)
+    assert 0 < np.abs(ta - tb).max() < 1e-3
+
+
+def test_unknown_head_dtype_is_refused(tmp_path):
+    from tenet.checkpoint import random_checkpoint
+
+    with pytest.raises(TenetError, match="head dtype"):
+        random_checkpoint(tmp_path / "x.safetensors", head_dtype="int4")
