@@ -162,3 +162,19 @@ def test_benchmark_command_reports_cost_and_quality(capsys):
     assert out.startswith("cheetah-vel goal 1 {'samples': 8, 'horizon': 4, 'sigma': 0.3}: ") and "3 steps" in out
     with pytest.raises(TenetError, match="unknown MPPI setting"):
         _main(["--suite", "ant-dir", "--goal", "0", "--set", "temperature=3"])
+
+
+def test_held_out_quality_command(tmp_path, capsys):
+    import json
+
+    from tenet.experts.mppi import _main
+
+    out = tmp_path / "q.json"
+    assert _main(["--suite", "cheetah-dir", "--held-out", "1", "--steps", "3", "--set", "samples=4",
+                  "--set", "horizon=2", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "cheetah-dir dir+1: return" in text and "held-out mean return" in text
+    table = json.loads(out.read_text())
+    assert sorted(table["per_task"]) == ["dir+1", "dir-1"] and table["episodes"] == 1
+    with pytest.raises(TenetError, match="either --goal"):
+        _main(["--suite", "cheetah-dir"])

@@ -224,20 +224,14 @@ class MPPIExpert:
 
 
 
-def benchmark(suite_name: str, goal: float, steps: int = 200, variation: int = 0,
-              **overrides: Any) -> dict[str, float]:
-    """One expert episode on one core: CPU seconds, return, achieved velocity (last 20 steps)."""
+def run_expert_episode(env: Any, expert: MPPIExpert, steps: int) -> dict[str, float]:
+    """One noise-free expert episode on one core: CPU seconds, return, achieved velocity (last 20)."""
     import time
 
-    from tenet.suites import get_suite
-
-    suite = get_suite(suite_name)
-    env = suite.make_goal_env(goal, "train", variation)
-    expert = MPPIExpert.for_suite(suite_name, **overrides)
     obs, _ = env.reset()
     total, velocities, t, terminated = 0.0, [], 0, False
     started = time.process_time()
-    for t in range(1, min(steps, suite.max_steps) + 1):
+    for t in range(1, steps + 1):
         obs, reward, terminated, truncated, info = env.step(expert.act(obs, env))
         total += reward
         velocities.append(info.get("x_velocity", 0.0))
@@ -247,13 +241,50 @@ def benchmark(suite_name: str, goal: float, steps: int = 200, variation: int = 0
             "fell": bool(terminated), "achieved_velocity": float(np.mean(velocities[-20:]))}
 
 
-def _main(argv: list[str] | None = None) -> int:
-    """python -m tenet.experts.mppi --suite ant-dir --goal 216 [--set warm_iterations=1 ...]"""
-    import argparse
+def benchmark(suite_name: str, goal: float, steps: int = 200, variation: int = 0,
+              **overrides: Any) -> dict[str, float]:
+    """One expert episode at any goal (train variation `variation`)."""
+    from tenet.suites import get_suite
 
-    p = argparse.ArgumentParser(prog="python -m tenet.experts.mppi", description=benchmark.__doc__)
+    suite = get_suite(suite_name)
+    env = suite.make_goal_env(goal, "train", variation)
+    return run_expert_episode(env, MPPIExpert.for_suite(suite_name, **overrides), min(steps, suite.max_steps))
+
+
+def held_out_quality(suite_name: str, episodes: int, steps: int = 200,
+                     **overrides: Any) -> dict[str, dict[str, float]]:
+    """The expert on the suite's held-out tasks and test variations, without DART noise: the
+    ceiling a cloned policy is compared with (`episodes` per task)."""
+    from tenet.suites import get_suite
+
+    suite = get_suite(suite_name)
+    out = {}
+    for task in suite.test_tasks:
+        runs = []
+        for k in range(episodes):
+            env = suite.make_env(task, "test", k % suite.n_variations(task, "test"))
+            expert = MPPIExpert.for_suite(suite_name, **overrides)
+            runs.append(run_expert_episode(env, expert, min(steps, suite.max_steps)))
+        ret = np.array([r["return"] for r in runs])
+        out[task] = {"goal": suite.goal(task), "mean_return": float(ret.mean()), "std_return": float(ret.std()),
+                     "achieved_velocity": float(np.mean([r["achieved_velocity"] for r in runs])),
+                     "falls": int(sum(r["fell"] for r in runs)),
+                     "cpu_seconds_per_episode": float(np.mean([r["cpu_seconds"] for r in runs]))}
+    return out
+
+
+def _main(argv: list[str] | None = None) -> int:
+    """python -m tenet.experts.mppi --suite ant-dir --goal 216 [--set warm_iterations=1 ...]
+    python -m tenet.experts.mppi --suite cheetah-vel --held-out 3   (expert quality on the test tasks)"""
+    import argparse
+    import json
+
+    p = argparse.ArgumentParser(prog="python -m tenet.experts.mppi", description=_main.__doc__)
     p.add_argument("--suite", required=True, choices=sorted(SUITE_CONFIGS))
-    p.add_argument("--goal", type=float, required=True, help="m/s, +1/-1 or degrees")
+    p.add_argument("--goal", type=float, default=None, help="m/s, +1/-1 or degrees (one episode)")
+    p.add_argument("--held-out", type=int, default=0, metavar="N",
+                   help="instead: N noise-free episodes on each held-out task (test variations)")
+    p.add_argument("--json", default=None, help="with --held-out: write the table as JSON here")
     p.add_argument("--steps", type=int, default=200)
     p.add_argument("--variation", type=int, default=0)
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override an MPPIConfig field")
@@ -265,6 +296,20 @@ def _main(argv: list[str] | None = None) -> int:
         if key not in kinds:
             raise TenetError(f"unknown MPPI setting {key!r} (one of {', '.join(kinds)})")
         overrides[key] = kinds[key](value)
+    if (args.goal is None) == (args.held_out <= 0):
+        raise TenetError("give either --goal G (one episode) or --held-out N (episodes per held-out task)")
+    if args.held_out > 0:
+        table = held_out_quality(args.suite, args.held_out, args.steps, **overrides)
+        for task, r in table.items():
+            print(f"{args.suite} {task}: return {r['mean_return']:.1f} +- {r['std_return']:.1f}, achieved velocity "
+                  f"(x, last 20) {r['achieved_velocity']:.3f}, falls {r['falls']}, {r['cpu_seconds_per_episode']:.1f} CPU-s/ep")
+        mean = float(np.mean([r["mean_return"] for r in table.values()]))
+        print(f"{args.suite} held-out mean return {mean:.1f} ({args.held_out} episodes per task, no DART noise)")
+        if args.json:
+            with open(args.json, "w", encoding="utf-8") as f:
+                json.dump({"suite": args.suite, "episodes": args.held_out, "overrides": overrides,
+                           "mean_return": mean, "per_task": table}, f, indent=1)
+        return 0
     res = benchmark(args.suite, args.goal, args.steps, args.variation, **overrides)
     print(f"{args.suite} goal {args.goal:g} {overrides or 'defaults'}: {res['cpu_seconds']:.1f} CPU-s, "
           f"{res['steps']} steps, return {res['return']:.1f}, achieved velocity (x, last 20) "
