@@ -229,16 +229,18 @@ def run_expert_episode(env: Any, expert: MPPIExpert, steps: int) -> dict[str, fl
     import time
 
     obs, _ = env.reset()
-    total, velocities, t, terminated = 0.0, [], 0, False
+    total, velocities, t, terminated, actions = 0.0, [], 0, False, []
     started = time.process_time()
     for t in range(1, steps + 1):
-        obs, reward, terminated, truncated, info = env.step(expert.act(obs, env))
+        actions.append(expert.act(obs, env))
+        obs, reward, terminated, truncated, info = env.step(actions[-1])
         total += reward
         velocities.append(info.get("x_velocity", 0.0))
         if terminated or truncated:
             break
     return {"cpu_seconds": time.process_time() - started, "steps": t, "return": total,
-            "fell": bool(terminated), "achieved_velocity": float(np.mean(velocities[-20:]))}
+            "fell": bool(terminated), "achieved_velocity": float(np.mean(velocities[-20:])),
+            "action_jitter": float(np.abs(np.diff(np.array(actions), axis=0)).mean()) if t > 1 else 0.0}
 
 
 def benchmark(suite_name: str, goal: float, steps: int = 200, variation: int = 0,
@@ -313,7 +315,7 @@ def _main(argv: list[str] | None = None) -> int:
     res = benchmark(args.suite, args.goal, args.steps, args.variation, **overrides)
     print(f"{args.suite} goal {args.goal:g} {overrides or 'defaults'}: {res['cpu_seconds']:.1f} CPU-s, "
           f"{res['steps']} steps, return {res['return']:.1f}, achieved velocity (x, last 20) "
-          f"{res['achieved_velocity']:.3f}{', fell' if res['fell'] else ''}")
+          f"{res['achieved_velocity']:.3f}, action jitter {res['action_jitter']:.3f}{', fell' if res['fell'] else ''}")
     return 0
 
 
