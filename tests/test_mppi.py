@@ -178,3 +178,20 @@ def test_held_out_quality_command(tmp_path, capsys):
     assert sorted(table["per_task"]) == ["dir+1", "dir-1"] and table["episodes"] == 1
     with pytest.raises(TenetError, match="either --goal"):
         _main(["--suite", "cheetah-dir"])
+
+
+def test_smooth_penalty_charges_action_changes_only():
+    env = get_suite("cheetah-vel").make_goal_env(1.0, "train", 0)
+    env.reset()
+    raw = env.unwrapped
+    qpos0 = raw.data.qpos.copy()
+    qpos = np.broadcast_to(qpos0, (2, 5, qpos0.size)).copy()  # same states for both samples
+    smooth = np.full((1, 5, 6), 0.5)
+    jitter = np.where(np.arange(5)[None, :, None] % 2 == 0, 0.5, -0.5) * np.ones((1, 5, 6))
+    actions = np.concatenate([smooth, jitter])
+    plain, charged = MPPIExpert(MPPIConfig(samples=2)), MPPIExpert(MPPIConfig(samples=2, smooth_penalty=0.1))
+    for ex in (plain, charged):
+        ex._bind(raw)  # a new episode: last executed action = 0
+    r0, r1 = plain.score(raw, qpos0, qpos, actions), charged.score(raw, qpos0, qpos, actions)
+    # from the last action 0: the smooth one changes once by 0.5, the jittery one by 0.5 then 4 x 1.0
+    np.testing.assert_allclose(r0 - r1, [0.1 * 6 * 0.25, 0.1 * 6 * (0.25 + 4 * 1.0)], rtol=1e-12)

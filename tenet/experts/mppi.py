@@ -41,6 +41,11 @@ Ant-Dir on the idle machine (13 Dec 2026, one episode per direction 0 / 100 / 19
     N=32, 4 substeps                         9.5-10.4 CPU-s, returns 193 / 778 / 734 / 736 (mean 610)
     N=24, 4 substeps (default)               6.9-7.2 CPU-s,  returns 702 / 737 / 721 / 349 (mean 627)
     N=24, 4 substeps, cold_steps=0           2.3-6.2 CPU-s,  675 / 253 fell / 714 / 304 fell
+Clonability (13 Dec 2026, Cheetah-Dir +1, one episode each, loaded machine): the planner's actions
+are close to bang-bang, mean |a_t - a_(t-1)| = 0.45 (default), 0.46 with 2 iterations throughout
+(return 971), 0.47 with 4 (return 1370).  Smoother sampling stalls the planner: rho 0.9 -> jitter
+0.26, return 428; rho 0.95 sigma 0.2 -> 0.07, return 56.  A planning cost on action changes
+(smooth_penalty) 0.1 / 0.3 / 1.0 -> jitter 0.43 / 0.37 / 0.02, return 865 / 757 / 13 (stalled).
 """
 
 from __future__ import annotations
@@ -79,6 +84,8 @@ class MPPIConfig:
     plan_substeps: int = 0  # physics steps per control step in the planner (0 = the env's frame_skip);
     # the planning model's timestep becomes dt / plan_substeps, so a plan still spans H * dt seconds
     plan_integrator: str = ""  # planner's integrator: "" = the env's, or euler / implicitfast / rk4
+    smooth_penalty: float = 0.0  # planning-only cost per step on ||a_h - a_(h-1)||^2 (smoother, clonable
+    # actions: a sampling planner's best sequences are otherwise close to bang-bang)
     seed: int = 0
 
 
@@ -146,6 +153,7 @@ class MPPIExpert:
             self._states = np.zeros((c.samples, c.horizon * self._fs, self._nstate))
         if new_env or d.time < self._last_time or d.time == 0.0 or self.plan is None:
             self.plan = np.zeros((self.config.horizon, m.nu))
+            self._last_action = np.zeros(m.nu)
             self.steps = 0
         self._last_time = float(d.time)
 
@@ -194,6 +202,10 @@ class MPPIExpert:
             r = np.where(bad, -c.fall_penalty, r)
         else:
             raise TenetError(f"MPPI does not know env kind {raw.kind!r}")
+        if c.smooth_penalty > 0.0:
+            prev_a = np.concatenate([np.broadcast_to(self._last_action, (actions.shape[0], 1, actions.shape[2])),
+                                     actions[:, :-1]], 1)
+            r = r - c.smooth_penalty * np.sum((actions - prev_a) ** 2, axis=2)
         return r.sum(axis=1)
 
     def act(self, obs: np.ndarray, env: Any) -> np.ndarray:
@@ -218,6 +230,7 @@ class MPPIExpert:
             w /= w.sum()
             self.plan = np.tensordot(w, actions, axes=1)  # (H, nu)
         action = np.clip(self.plan[0], -1.0, 1.0).copy()
+        self._last_action = action
         self.plan = np.concatenate([self.plan[1:], self.plan[-1:]], axis=0)  # warm start
         self.steps += 1
         return action
