@@ -292,7 +292,7 @@ def collect(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: i
 
 
 def _collect_shards(suite_name: str, tasks: list[str], episodes: int, sigma: float, seed: int,
-                    shard_dir: Path, workers: int, progress: bool, total_tasks: int) -> None:
+                    shards: Path, workers: int, progress: bool, total_tasks: int) -> None:
     from tqdm import tqdm
 
     from tenet.suites import get_suite
@@ -313,7 +313,7 @@ def _collect_shards(suite_name: str, tasks: list[str], episodes: int, sigma: flo
         else:
             bar.set_postfix_str(f"{res['task']} {value:.2f}, mean {mean:.3f}")
 
-    jobs = [(suite_name, t, episodes, sigma, seed, str(shard_dir / f"{t}.npz")) for t in tasks]
+    jobs = [(suite_name, t, episodes, sigma, seed, str(shards / f"{t}.npz")) for t in tasks]
     try:
         if workers <= 1 or len(jobs) == 1:
             for job in jobs:
@@ -377,7 +377,7 @@ def _dataset_path(did: str) -> Path:
     return minari_root() / did
 
 
-def _assemble(minari, suite, did: str, tasks: list[str], shard_dir: Path, episodes: int,
+def _assemble(minari, suite, did: str, tasks: list[str], shards: Path, episodes: int,
               sigma: float, seed: int) -> None:
     """Write the Minari dataset into a temporary root, then move it in place in one rename."""
     from minari.data_collector import EpisodeBuffer
@@ -385,7 +385,7 @@ def _assemble(minari, suite, did: str, tasks: list[str], shard_dir: Path, episod
     buffers = []
     for task in tasks:
         ti = suite.task_index(task)
-        for ep in _shard_episodes(shard_dir / f"{task}.npz"):
+        for ep in _shard_episodes(shards / f"{task}.npz"):
             n = len(ep["obs"])
             buffers.append(EpisodeBuffer(
                 id=len(buffers),

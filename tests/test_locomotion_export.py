@@ -11,11 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 from tenet.codegen.cpolicy import make_c_policy
 from tenet.codegen.instantiate import load
-from _helpers import unit
+from _helpers import closed_loop_errors, unit
 
 SHAPES = {"cheetah-vel": (20, 6), "ant-dir": (27, 8)}
 
@@ -31,34 +30,14 @@ def loco(request, tmp_path_factory):
     return suite, load(path)
 
 
-def closed_loop_errors(cpol, suite_name: str, steps: int) -> tuple[int, float, float, float]:
-    """Drive a held-out task's env with the C policy; worst |C - torch|, |C - f64|, |C - emulation|."""
-    from tenet.suites import get_suite
-
-    suite = get_suite(suite_name)
-    env = suite.make_env(suite.test_tasks[0], "test", 0)
-    obs, _ = env.reset(seed=0)
-    worst_torch = worst_ref = worst_exact = 0.0
-    n = 0
-    for n in range(1, steps + 1):
-        a = cpol(obs)
-        with torch.no_grad():
-            t = cpol.torch_policy(torch.as_tensor(np.asarray(obs, np.float32)[None])).numpy()[0]
-        worst_torch = max(worst_torch, float(np.abs(a - t).max()))
-        worst_ref = max(worst_ref, float(np.abs(a - cpol.reference_f64(obs[None])[0]).max()))
-        worst_exact = max(worst_exact, float(np.abs(a - cpol.reference(obs)).max()))
-        assert a.shape == (suite.act_dim,) and np.all(np.abs(a) <= 1.0)
-        obs, _, terminated, truncated, _ = env.step(a)
-        if terminated or truncated:
-            break
-    return n, worst_torch, worst_ref, worst_exact
-
-
 def test_random_locomotion_policy_parity_in_its_env(loco):
     suite, ck = loco
     cpol = make_c_policy(ck, unit(11), sentence="move forward")
     assert cpol.obs_dim == SHAPES[suite][0] and cpol.act_dim == SHAPES[suite][1]
-    steps, d_torch, d_ref, d_exact = closed_loop_errors(cpol, suite, 120)
+    from tenet.suites import get_suite
+
+    s = get_suite(suite)
+    steps, d_torch, d_ref, d_exact = closed_loop_errors(cpol, s.make_env(s.test_tasks[0], "test", 0), 120)
     print(f"{suite}: {steps} MuJoCo steps, max |C - torch| {d_torch:.3g}, |C - f64| {d_ref:.3g}")
     assert steps >= 10
     assert d_exact == 0.0 and d_torch <= 1e-5 and d_ref <= 1e-6

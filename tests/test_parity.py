@@ -15,7 +15,7 @@ import torch
 
 from tenet.codegen.cpolicy import compile_policy, make_c_policy
 from tenet.codegen.instantiate import instantiate, load
-from _helpers import unit
+from _helpers import closed_loop_errors, unit
 
 TOL_TORCH = 1e-5
 TOL_REF = 1e-6
@@ -88,16 +88,9 @@ def test_closed_loop_metaworld_parity(cpol):
     steps = 0
     for k, task in enumerate(suite.task_names[::3]):  # 4 of the 10 tasks keep the test fast
         env = suite.make_env(task, "test", k % suite.n_variations(task, "test"))
-        obs, _ = env.reset(seed=k)
-        for _ in range(50):
-            a = cpol(obs)
-            worst_torch = max(worst_torch, float(np.abs(a - torch_act(cpol, obs[None])[0]).max()))
-            worst_ref = max(worst_ref, float(np.abs(a - cpol.reference_f64(obs[None])[0]).max()))
-            worst_exact = max(worst_exact, float(np.abs(a - cpol.reference(obs)).max()))
-            obs, _, terminated, truncated, _ = env.step(a)
-            steps += 1
-            if terminated or truncated:
-                break
+        n, d_torch, d_ref, d_exact = closed_loop_errors(cpol, env, 50, seed=k)
+        steps += n
+        worst_torch, worst_ref, worst_exact = max(worst_torch, d_torch), max(worst_ref, d_ref), max(worst_exact, d_exact)
     print(f"{steps} MuJoCo steps: max |C - torch| = {worst_torch:.3g}, max |C - reference| = {worst_ref:.3g}")
     assert worst_torch <= TOL_TORCH and worst_ref <= TOL_REF and worst_exact == 0.0
 

@@ -275,11 +275,12 @@ def held_out_quality(suite_name: str, episodes: int, steps: int = 200,
     suite = get_suite(suite_name)
     out = {}
     for task in suite.test_tasks:
-        runs = []
+        env, runs = suite.make_env(task, "test", 0), []
         for k in range(episodes):
-            env = suite.make_env(task, "test", k % suite.n_variations(task, "test"))
+            env.set_variation(k % suite.n_variations(task, "test"))
             expert = MPPIExpert.for_suite(suite_name, **overrides)
             runs.append(run_expert_episode(env, expert, min(steps, suite.max_steps)))
+        env.close()
         ret = np.array([r["return"] for r in runs])
         out[task] = {"goal": suite.goal(task), "mean_return": float(ret.mean()), "std_return": float(ret.std()),
                      "achieved_velocity": float(np.mean([r["achieved_velocity"] for r in runs])),
