@@ -102,30 +102,37 @@ def _resolve_tasks(suite, tasks: list[str] | None) -> list[str]:
 
 
 def dataset_name(suite_name: str, episodes_per_task: int, dart_sigma: float, seed: int,
-                 tasks: list[str] | None = None, default_tasks: list[str] | None = None) -> str:
-    """e.g. "mt10-e40-dart0p00-s0"; a task subset adds "-t<crc32 of the sorted names>".
+                 tasks: list[str] | None = None, default_tasks: list[str] | None = None,
+                 guide_tag: str = "") -> str:
+    """e.g. "mt10-e40-dart0p00-s0"; a policy-guided collection adds "-g<guide tag>", a task
+    subset "-t<crc32 of the sorted names>".
 
     Minari ids allow only [-_A-Za-z0-9] in the name, so the decimal point of sigma becomes "p".
     """
     sigma = f"{float(dart_sigma):.2f}".replace(".", "p").replace("-", "m")
     name = f"{suite_name}-e{int(episodes_per_task)}-dart{sigma}-s{int(seed)}"
+    if guide_tag:
+        name += f"-g{guide_tag}"
     if tasks is not None and default_tasks is not None and sorted(tasks) != sorted(default_tasks):
         name += f"-t{zlib.crc32(','.join(sorted(tasks)).encode()):08x}"
     return name
 
 
 def dataset_id(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: int = 0,
-               tasks: list[str] | None = None) -> str:
+               tasks: list[str] | None = None, guide_tag: str = "") -> str:
     """The Minari id, e.g. "tenet/mt10-e40-dart0p00-s0-v1" (the suite's `dataset_version`)."""
     s = _suite(suite)
     chosen = _resolve_tasks(s, tasks)
-    return f"{NAMESPACE}/{dataset_name(s.name, episodes_per_task, dart_sigma, seed, chosen, list(s.train_tasks))}-v{s.dataset_version}"
+    name = dataset_name(s.name, episodes_per_task, dart_sigma, seed, chosen, list(s.train_tasks), guide_tag)
+    return f"{NAMESPACE}/{name}-v{s.dataset_version}"
 
 
-def shard_dir(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: int = 0) -> Path:
+def shard_dir(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: int = 0,
+              guide_tag: str = "") -> Path:
     """Where a task's shard lives: shared by every task subset of the same collection settings."""
     s = _suite(suite)
-    return cache_dir() / "demos" / f"{dataset_name(s.name, episodes_per_task, dart_sigma, seed)}-v{s.dataset_version}"
+    name = dataset_name(s.name, episodes_per_task, dart_sigma, seed, guide_tag=guide_tag)
+    return cache_dir() / "demos" / f"{name}-v{s.dataset_version}"
 
 
 def _check_args(episodes_per_task: int, dart_sigma: float) -> None:
@@ -203,12 +210,13 @@ def _write_npz_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
 
 
 def collect_task(suite_name: str, task: str, episodes: int, dart_sigma: float, seed: int,
-                 shard: str | Path | None = None, on_episode=None) -> dict[str, Any]:
-    """Collect one task's episodes (in a worker or inline); writes `shard` if given."""
+                 shard: str | Path | None = None, prior=None, on_episode=None) -> dict[str, Any]:
+    """Collect one task's episodes (in a worker or inline); writes `shard` if given; `prior`
+    (obs -> action, picklable) guides the expert (locomotion's policy-guided MPPI)."""
     from tenet.suites import get_suite
 
     suite = get_suite(suite_name)
-    expert = suite.expert(task)
+    expert = suite.expert(task) if prior is None else suite.expert(task, prior=prior)
     rng = task_rng(seed, task)
     n_var = suite.n_variations(task, "train")
     env = suite.make_env(task, "train", 0)
@@ -272,27 +280,44 @@ def _shard_episodes(path: Path) -> list[dict[str, np.ndarray]]:
 
 # -- the dataset ---------------------------------------------------------------------------------
 
+@dataclass(frozen=True)
+class Guide:
+    """Per-task policies that steer the expert during collection (tenet/guided.py builds them).
+
+    tag names the guided dataset: a hash of the policies' parameters, so the same policies find
+    their cached data again and different ones never reuse it."""
+
+    tag: str
+    priors: dict[str, Any]  # task -> picklable obs -> action
+
+
 def collect(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: int = 0,
-            tasks: list[str] | None = None, workers: int = 1, progress: bool = True) -> str:
+            tasks: list[str] | None = None, workers: int = 1, progress: bool = True,
+            guide: Guide | None = None) -> str:
     """Make sure the dataset exists (collect missing shards, assemble); return its Minari id."""
     s = _suite(suite)
     _check_args(episodes_per_task, dart_sigma)
     chosen = _resolve_tasks(s, tasks)
-    did = dataset_id(s, episodes_per_task, dart_sigma, seed, chosen)
+    tag = guide.tag if guide is not None else ""
+    if guide is not None and any(t not in guide.priors for t in chosen):
+        raise TenetError(f"the guide has no policy for {', '.join(t for t in chosen if t not in guide.priors)}")
+    did = dataset_id(s, episodes_per_task, dart_sigma, seed, chosen, tag)
     minari = _use_local_minari()
     if _dataset_path(did).exists():
         return did
-    shards = shard_dir(s, episodes_per_task, dart_sigma, seed)  # versioned, like the dataset
+    shards = shard_dir(s, episodes_per_task, dart_sigma, seed, tag)  # versioned, like the dataset
     missing = [t for t in chosen if not (shards / f"{t}.npz").exists()]
     if missing:
         _collect_shards(s.name, missing, episodes_per_task, float(dart_sigma), int(seed), shards,
-                        workers, progress, total_tasks=len(chosen))
-    _assemble(minari, s, did, chosen, shards, episodes_per_task, dart_sigma, seed)
+                        workers, progress, total_tasks=len(chosen),
+                        priors=None if guide is None else guide.priors)
+    _assemble(minari, s, did, chosen, shards, episodes_per_task, dart_sigma, seed, tag)
     return did
 
 
 def _collect_shards(suite_name: str, tasks: list[str], episodes: int, sigma: float, seed: int,
-                    shards: Path, workers: int, progress: bool, total_tasks: int) -> None:
+                    shards: Path, workers: int, progress: bool, total_tasks: int,
+                    priors: dict[str, Any] | None = None) -> None:
     from tqdm import tqdm
 
     from tenet.suites import get_suite
@@ -313,7 +338,8 @@ def _collect_shards(suite_name: str, tasks: list[str], episodes: int, sigma: flo
         else:
             bar.set_postfix_str(f"{res['task']} {value:.2f}, mean {mean:.3f}")
 
-    jobs = [(suite_name, t, episodes, sigma, seed, str(shards / f"{t}.npz")) for t in tasks]
+    jobs = [(suite_name, t, episodes, sigma, seed, str(shards / f"{t}.npz"), None if priors is None else priors[t])
+            for t in tasks]
     try:
         if workers <= 1 or len(jobs) == 1:
             for job in jobs:
@@ -378,7 +404,7 @@ def _dataset_path(did: str) -> Path:
 
 
 def _assemble(minari, suite, did: str, tasks: list[str], shards: Path, episodes: int,
-              sigma: float, seed: int) -> None:
+              sigma: float, seed: int, guide_tag: str = "") -> None:
     """Write the Minari dataset into a temporary root, then move it in place in one rename."""
     from minari.data_collector import EpisodeBuffer
 
@@ -408,7 +434,7 @@ def _assemble(minari, suite, did: str, tasks: list[str], shards: Path, episodes:
         os.environ["MINARI_DATASETS_PATH"] = str(tmp_root)
         with warnings.catch_warnings():  # minari nags about unset author e-mail, env spec, ...
             warnings.simplefilter("ignore", UserWarning)
-            _create(minari, did, buffers, suite, tasks, episodes, sigma, seed)
+            _create(minari, did, buffers, suite, tasks, episodes, sigma, seed, guide_tag)
         final.parent.mkdir(parents=True, exist_ok=True)
         if not final.exists():
             os.replace(tmp_root / did, final)
@@ -425,7 +451,7 @@ def _assemble(minari, suite, did: str, tasks: list[str], shards: Path, episodes:
             pass  # created concurrently
 
 
-def _create(minari, did, buffers, suite, tasks, episodes, sigma, seed) -> None:
+def _create(minari, did, buffers, suite, tasks, episodes, sigma, seed, guide_tag="") -> None:
     import gymnasium as gym
 
     minari.create_dataset_from_buffers(
@@ -433,11 +459,12 @@ def _create(minari, did, buffers, suite, tasks, episodes, sigma, seed) -> None:
         buffer=buffers,
         observation_space=gym.spaces.Box(-np.inf, np.inf, (suite.obs_dim,), np.float64),
         action_space=gym.spaces.Box(-1.0, 1.0, (suite.act_dim,), np.float32),
-        algorithm_name=suite.expert_name + (f"+dart{sigma:g}" if sigma > 0 else ""),
+        algorithm_name=suite.expert_name + (f"+guide{guide_tag}" if guide_tag else "")
+        + (f"+dart{sigma:g}" if sigma > 0 else ""),
         author="tenet",
         description=json.dumps({
             "suite": suite.name, "tasks": tasks, "task_names": suite.task_names,
-            "episodes_per_task": episodes, "dart_sigma": sigma, "seed": seed,
+            "episodes_per_task": episodes, "dart_sigma": sigma, "seed": seed, "guide": guide_tag,
             "split": "train", "variation": "episode k uses train variation k mod n_variations",
         }),
     )
@@ -445,11 +472,11 @@ def _create(minari, did, buffers, suite, tasks, episodes, sigma, seed) -> None:
 
 def load_demos(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: int = 0,
                tasks: list[str] | None = None, workers: int = 1, progress: bool = True,
-               only_success: bool | None = None) -> Demos:
+               only_success: bool | None = None, guide: Guide | None = None) -> Demos:
     """Collect if missing (cached, resumable), then load; `only_success=None`: the suite decides
     (successful episodes only for success suites, every episode for return-only suites)."""
     s = _suite(suite)
-    did = collect(s, episodes_per_task, dart_sigma, seed, tasks, workers, progress)
+    did = collect(s, episodes_per_task, dart_sigma, seed, tasks, workers, progress, guide)
     return read_dataset(did, s, only_success=only_success)
 
 
@@ -499,4 +526,27 @@ def read_dataset(did: str, suite: Any, only_success: bool | None = None) -> Demo
         dataset_id=did,
         variation=cat(var, (0,), np.int64),
         mean_return={s.task_names[i]: float(np.mean(v)) for i, v in sorted(returns.items())},
+    )
+
+
+def concat_demos(parts: list[Demos]) -> Demos:
+    """Datasets of one suite as one (guided training rounds fit the last few together).
+
+    Episode ids are offset so they stay unique; the expert statistics are the last part's (the
+    newest expert)."""
+    if not parts:
+        raise TenetError("no datasets to concatenate")
+    offsets = np.cumsum([0] + [int(p.episode_index.max()) + 1 if len(p) else 0 for p in parts[:-1]])
+    last = parts[-1]
+    return Demos(
+        obs=np.concatenate([p.obs for p in parts]),
+        label=np.concatenate([p.label for p in parts]),
+        action=np.concatenate([p.action for p in parts]),
+        task_index=np.concatenate([p.task_index for p in parts]),
+        episode_index=np.concatenate([p.episode_index + off for p, off in zip(parts, offsets)]),
+        task_names=list(last.task_names),
+        success_rate=dict(last.success_rate),
+        dataset_id="+".join(p.dataset_id for p in parts),
+        variation=np.concatenate([p.variation for p in parts]),
+        mean_return=dict(last.mean_return),
     )

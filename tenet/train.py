@@ -4,6 +4,10 @@ Reads top to bottom: config, data (demos + description embeddings), model, loop,
 samples a few tasks, one training (L0) description per task, and a batch of that task's demo
 states; the hypernetwork generates each task's policy once and the Gaussian NLL of the expert
 label under that policy is minimised. The deterministic mean action is what gets deployed.
+
+Locomotion can add policy-guided rounds (`--guided-rounds`, tenet/guided.py): the fitted policies
+steer the MPPI expert that collects the next dataset, and a fresh model is fitted to the latest
+rounds' data; each round's checkpoint is kept beside the final one (`<out>.round<k>`).
 """
 
 from __future__ import annotations
@@ -71,6 +75,13 @@ class TrainArgs:
     """steps between quick held-out evaluations (0 = off)"""
     eval_episodes: int = 2
     """episodes per task in a quick evaluation"""
+    guided_rounds: int = 0
+    """policy-guided rounds (locomotion): collect with MPPI steered by the last policy, refit, repeat
+    (tenet/guided.py); 0 = plain behaviour cloning of the expert demos"""
+    guided_episodes: int = 8
+    """episodes per task collected in each guided round"""
+    guided_keep: int = 3
+    """each guided round fits the data of this many latest guided rounds"""
     threads: int = 1
     """torch threads (one is fastest for these sizes on 2 cores)"""
     workers: int = 2
@@ -132,13 +143,10 @@ def lr_at(step: int, total: int, peak: float, warmup: int = 500) -> float:
 
 
 def train(args: TrainArgs, command: str) -> Path:
-    import torch
-
-    from tenet.checkpoint import save_checkpoint
+    """Plain behaviour cloning, or R policy-guided rounds after it (each a fresh fit)."""
     from tenet.cli import keep_freed_memory, limit_threads
     from tenet.data import load_demos
-    from tenet.hypernet import HEAD_DTYPES, HyperConfig, TeNet
-    from tenet.policy import PolicySpec, batched_forward
+    from tenet.hypernet import HEAD_DTYPES
     from tenet.suites import get_suite
     from tenet.text import load_encoder
 
@@ -148,12 +156,14 @@ def train(args: TrainArgs, command: str) -> Path:
     dart = suite.default_dart if args.dart is None else args.dart
     if args.steps <= 0 or episodes <= 0 or args.batch_per_task <= 0 or args.tasks_per_step <= 0:
         raise TenetError("--steps, --episodes, --batch-per-task and --tasks-per-step must be positive")
+    if args.guided_rounds < 0 or args.guided_episodes <= 0 or args.guided_keep <= 0:
+        raise TenetError("--guided-rounds must be >= 0, --guided-episodes and --guided-keep positive")
+    if args.guided_rounds and suite.expert_name != "mppi":
+        raise TenetError(f"--guided-rounds needs a planning expert (locomotion suites), not {suite.name}")
     if args.head_dtype not in HEAD_DTYPES:
         raise TenetError(f"--head-dtype must be one of {', '.join(HEAD_DTYPES)} (got {args.head_dtype!r})")
     limit_threads(args.threads)
     keep_freed_memory()  # ~10% less CPU per step: no page faults re-mapping the same activations
-    torch.manual_seed(args.seed)
-    rng = np.random.default_rng(args.seed)
 
     # ---- data: demos and description embeddings ----------------------------------------------
     tasks = list(suite.train_tasks)
@@ -169,6 +179,42 @@ def train(args: TrainArgs, command: str) -> Path:
     encoder = load_encoder(args.encoder, args.pooling)
     demos = load_demos(suite, episodes, dart_sigma=dart, seed=args.data_seed, tasks=tasks,
                        workers=args.workers, progress=args.progress)
+    if not args.guided_rounds:
+        return fit(args, command, suite, tasks, encoder, demos, out)
+    from tenet.data import concat_demos
+    from tenet.guided import guide_from_checkpoint
+
+    checkpoint = fit(args, command, suite, tasks, encoder, demos, round_path(out, 0))
+    rounds: list = []
+    for k in range(1, args.guided_rounds + 1):
+        guide = guide_from_checkpoint(checkpoint, suite, tasks, encoder)
+        print(f"{PROG}: guided round {k}/{args.guided_rounds}: collecting with MPPI steered by "
+              f"{checkpoint} (guide {guide.tag})", flush=True)
+        rounds.append(load_demos(suite, args.guided_episodes, dart_sigma=dart, seed=args.data_seed + k,
+                                 tasks=tasks, workers=args.workers, progress=args.progress, guide=guide))
+        kept = rounds[-args.guided_keep:]
+        info = {"guided_round": k, "guide": guide.tag, "datasets": [d.dataset_id for d in kept]}
+        checkpoint = fit(args, command, suite, tasks, encoder, concat_demos(kept),
+                         out if k == args.guided_rounds else round_path(out, k), info)
+    return checkpoint
+
+
+def round_path(out: Path, k: int) -> Path:
+    """Where guided round k's checkpoint goes, beside the final one."""
+    return out.with_name(f"{out.stem}.round{k}{out.suffix}")
+
+
+def fit(args: TrainArgs, command: str, suite, tasks: list[str], encoder, demos, out: Path,
+        round_info: dict | None = None) -> Path:
+    """Fit a fresh hypernetwork to `demos` and save it: model, loop, save."""
+    import torch
+
+    from tenet.checkpoint import save_checkpoint
+    from tenet.hypernet import HyperConfig, TeNet
+    from tenet.policy import PolicySpec, batched_forward
+
+    torch.manual_seed(args.seed)
+    rng = np.random.default_rng(args.seed)
     rows_of_task = [np.flatnonzero(demos.task_index == demos.task_names.index(t)) for t in tasks]
     empty = [t for t, rows in zip(tasks, rows_of_task) if len(rows) == 0]
     if empty:
@@ -250,6 +296,8 @@ def train(args: TrainArgs, command: str) -> Path:
                "final_mse": history[-1]["loss/mse"], "history": history,
                "expert_success": demos.success_rate, "expert_return": demos.mean_return,
                "demo_states": int(len(demos.obs))}
+    if round_info:
+        metrics.update(round_info)
     save_checkpoint(
         out, model, suite=suite.name, encoder=encoder.id, pooling=encoder.pooling,
         obs_mean=obs_mean, obs_std=obs_std, train_texts=train_texts, train_text_tasks=train_text_tasks,

@@ -259,3 +259,36 @@ def test_train_on_a_return_suite_collects_and_scores_by_return(cache, short_expe
     quick = [h["eval/return"] for h in history if "eval/return" in h]
     assert quick and all(np.isfinite(quick)) and not any("eval/success" in h for h in history)
     assert set(ckpt.metrics["expert_return"]) == {"dir+1", "dir-1"}
+
+
+def test_guided_rounds_collect_with_the_last_policy_and_refit(cache, short_expert, tmp_path):
+    from tenet.checkpoint import load_checkpoint
+    from tenet.train import main as train_main
+
+    out = tmp_path / "cd.safetensors"
+    argv = ["--suite", "cheetah-dir", "--episodes", "1", "--steps", "3", "--eval-every", "0", "--batch-per-task", "4",
+            "--workers", "1", "--no-progress", "--guided-rounds", "2", "--guided-episodes", "1", "--guided-keep", "1",
+            "--out", str(out)]
+    assert run(train_main, argv) == 0
+    r0, r1 = load_checkpoint(tmp_path / "cd.round0.safetensors"), load_checkpoint(tmp_path / "cd.round1.safetensors")
+    final = load_checkpoint(out)
+    assert "guided_round" not in r0.metrics and r1.metrics["guided_round"] == 1 and final.metrics["guided_round"] == 2
+    assert r1.metrics["guide"] != final.metrics["guide"]  # each round is steered by the previous fit
+    assert final.metrics["datasets"] == [f"tenet/cheetah-dir-e1-dart0p20-s2-g{final.metrics['guide']}-v0"]
+    guided = sorted(p.name for p in (cache / "demos").iterdir() if "-g" in p.name)
+    assert guided == [f"cheetah-dir-e1-dart0p20-s{k}-g{m.metrics['guide']}-v0" for k, m in ((1, r1), (2, final))]
+    assert final.metrics["demo_states"] == 2 * 6  # one 6-step episode per task: only the last round kept
+    # Fits are deterministic, so a re-run finds the same guides and their cached data (no new shard).
+    shards = {p: p.stat().st_mtime_ns for p in (cache / "demos").glob("*-g*/*.npz")}
+    assert len(shards) == 4
+    assert run(train_main, argv) == 0
+    assert load_checkpoint(out).metrics["guide"] == final.metrics["guide"]
+    assert {p: p.stat().st_mtime_ns for p in (cache / "demos").glob("*-g*/*.npz")} == shards
+
+
+def test_guided_rounds_need_a_planning_expert(capsys):
+    from tenet.train import main as train_main
+
+    assert run(train_main, ["--suite", "mt10", "--guided-rounds", "1"]) != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--guided-rounds needs a planning expert" in err[0]

@@ -195,3 +195,43 @@ def test_smooth_penalty_charges_action_changes_only():
     r0, r1 = plain.score(raw, qpos0, qpos, actions), charged.score(raw, qpos0, qpos, actions)
     # from the last action 0: the smooth one changes once by 0.5, the jittery one by 0.5 then 4 x 1.0
     np.testing.assert_allclose(r0 - r1, [0.1 * 6 * 0.25, 0.1 * 6 * (0.25 + 4 * 1.0)], rtol=1e-12)
+
+
+def _feedback_prior(obs: np.ndarray) -> np.ndarray:
+    """A state-dependent prior (so its rollout is closed-loop), deterministic."""
+    return np.tanh(0.5 * obs[2:8] - 0.3 * obs[11:17])
+
+
+def test_prior_plan_is_the_policy_rolled_out_in_the_real_dynamics():
+    env = get_suite("cheetah-vel").make_env("vel-1.2", "train", 3)
+    obs, _ = env.reset()
+    ex = MPPIExpert.for_suite("cheetah-vel", prior=_feedback_prior, samples=4, horizon=6)
+    ex._bind(env.unwrapped)
+    import mujoco
+
+    mujoco.mj_getState(env.unwrapped.model, env.unwrapped.data, ex._s0, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    plan = ex.prior_plan(env.unwrapped, obs)
+    o = obs
+    for h in range(6):  # the env stepped by the same policy: same actions, so the same observations
+        a = _feedback_prior(o)
+        np.testing.assert_allclose(plan[h], a, atol=1e-9)
+        o, *_ = env.step(a)
+
+
+def test_guided_label_is_the_prior_plus_the_planner_improvement():
+    env = get_suite("cheetah-vel").make_env("vel-1.2", "train", 0)
+    obs, _ = env.reset()
+    quiet = MPPIExpert.for_suite("cheetah-vel", prior=_feedback_prior, samples=8, horizon=5, sigma=1e-9)
+    np.testing.assert_allclose(quiet.act(obs, env), _feedback_prior(obs), atol=1e-6)  # nothing to improve
+    # No plan memory: after other states, the same state gives the same label again.
+    guided = MPPIExpert.for_suite("cheetah-vel", prior=_feedback_prior, samples=16, horizon=5, seed=1)
+    first = guided.act(obs, env)
+    assert not np.allclose(first, _feedback_prior(obs), atol=1e-3)  # the planner did move it
+    for _ in range(3):
+        obs2, *_ = env.step(first)
+        guided.act(obs2, env)
+    env.reset()
+    guided.rng = np.random.default_rng(1)
+    np.testing.assert_allclose(guided.act(obs, env), first, atol=1e-12)
+    with pytest.raises(TenetError, match="prior_iterations"):
+        MPPIExpert(MPPIConfig(prior_iterations=0))

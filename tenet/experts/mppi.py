@@ -51,6 +51,7 @@ are close to bang-bang, mean |a_t - a_(t-1)| = 0.45 (default), 0.46 with 2 itera
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from collections.abc import Callable
 from typing import Any
 
 import copy
@@ -86,6 +87,7 @@ class MPPIConfig:
     plan_integrator: str = ""  # planner's integrator: "" = the env's, or euler / implicitfast / rk4
     smooth_penalty: float = 0.0  # planning-only cost per step on ||a_h - a_(h-1)||^2 (smoother, clonable
     # actions: a sampling planner's best sequences are otherwise close to bang-bang)
+    prior_iterations: int = 1  # iterations per control step when guided by a policy prior
     seed: int = 0
 
 
@@ -107,17 +109,20 @@ SUITE_CONFIGS = {
 class MPPIExpert:
     """`act(obs, env)` -> planned action in [-1, 1], float64 (act_dim,); reads env's MuJoCo state."""
 
-    def __init__(self, config: MPPIConfig = MPPIConfig()):
+    def __init__(self, config: MPPIConfig = MPPIConfig(), prior: Callable[[np.ndarray], np.ndarray] | None = None):
         if config.samples < 2 or config.horizon < 1 or config.iterations < 1:
             raise TenetError("MPPI needs samples >= 2, horizon >= 1 and iterations >= 1")
         if not 0.0 <= config.rho < 1.0:
             raise TenetError(f"MPPI rho must be in [0, 1) (got {config.rho})")
+        if config.prior_iterations < 1:
+            raise TenetError("MPPI prior_iterations must be >= 1")
         if config.warm_iterations < 0 or config.cold_steps < 0:
             raise TenetError("MPPI warm_iterations and cold_steps must be >= 0")
         if config.plan_substeps < 0 or (config.plan_integrator and config.plan_integrator not in INTEGRATORS):
             raise TenetError(f"MPPI plan_substeps must be >= 0 and plan_integrator one of "
                              f"{', '.join(INTEGRATORS)} (got {config.plan_substeps}, {config.plan_integrator!r})")
         self.config = config
+        self.prior = prior  # obs (obs_dim,) -> action: the nominal plan is its rollout (no plan memory)
         self.rng = np.random.default_rng(config.seed)
         self._env_id: int | None = None
         self._last_time = -1.0
@@ -125,13 +130,14 @@ class MPPIExpert:
         self.steps = 0  # control steps planned in this episode
 
     @classmethod
-    def for_suite(cls, suite_name: str, **overrides: Any) -> "MPPIExpert":
+    def for_suite(cls, suite_name: str, prior: Callable[[np.ndarray], np.ndarray] | None = None,
+                  **overrides: Any) -> "MPPIExpert":
         """The expert with a suite's default settings, optionally overridden field by field."""
         try:
             config = SUITE_CONFIGS[suite_name]
         except KeyError:
             raise TenetError(f"no MPPI settings for suite {suite_name!r}") from None
-        return cls(replace(config, **overrides))
+        return cls(replace(config, **overrides), prior=prior)
 
     # -- episode bookkeeping ----------------------------------------------------------------------
     def reset(self) -> None:
@@ -146,6 +152,7 @@ class MPPIExpert:
             self._env_id = id(raw)
             self._model = self.planning_model(m, int(raw.frame_skip))
             self._data = [mujoco.MjData(self._model)]  # one MjData = rollouts on the calling thread
+            self._scratch = mujoco.MjData(self._model)  # the prior's rollout
             self._fs = self.config.plan_substeps or int(raw.frame_skip)
             self._nstate = mujoco.mj_stateSize(m, STATE_SPEC)
             self._s0 = np.zeros(self._nstate)
@@ -217,7 +224,11 @@ class MPPIExpert:
         qpos0 = raw.data.qpos.copy()
         q = slice(1, 1 + m.nq)  # qpos inside a FULLPHYSICS state (after time)
         warm = self.steps >= c.cold_steps and c.warm_iterations > 0
-        for _ in range(c.warm_iterations if warm else c.iterations):
+        iterations = c.warm_iterations if warm else c.iterations
+        if self.prior is not None:
+            self.plan = self.prior_plan(raw, obs)
+            iterations = c.prior_iterations
+        for _ in range(iterations):
             actions = np.clip(self.plan[None] + self.noise(m.nu), -1.0, 1.0)  # (N, H, nu)
             actions[0] = self.plan
             ctrl = np.repeat(actions, fs, axis=1)  # (N, H * fs, nu): zero-order hold
@@ -234,6 +245,27 @@ class MPPIExpert:
         self.plan = np.concatenate([self.plan[1:], self.plan[-1:]], axis=0)  # warm start
         self.steps += 1
         return action
+
+    def prior_plan(self, raw: Any, obs: np.ndarray) -> np.ndarray:
+        """The prior policy rolled out closed-loop for H steps in the planning model, from now.
+
+        Why: a sampling planner's warm-started plan carries its past random draws, so its action is
+        a noisy function of the state that an MLP cannot fit (Cheetah-Dir: the state explains ~18%
+        of the label variance).  Starting every step from the policy's own rollout makes the label
+        a function of the state: the policy's action plus the planner's improvement on it.
+        """
+        c, m, d = self.config, self._model, self._scratch
+        mujoco.mj_setState(m, d, self._s0, STATE_SPEC)
+        d.qacc_warmstart[:] = raw.data.qacc_warmstart
+        plan = np.empty((c.horizon, m.nu))
+        o = np.asarray(obs, np.float64)
+        for h in range(c.horizon):
+            plan[h] = np.clip(self.prior(o), -1.0, 1.0)
+            d.ctrl[:] = plan[h]
+            for _ in range(self._fs):
+                mujoco.mj_step(m, d)
+            o = raw.observation(d)
+        return plan
 
 
 

@@ -195,8 +195,11 @@ class _CheetahEnv(_LocomotionEnv):
     obs_dim = CHEETAH_OBS_DIM
 
     def _get_obs(self) -> np.ndarray:
-        d = self.data
-        return np.concatenate([d.qpos[1:], d.qvel, d.body("torso").xpos]).astype(np.float64)
+        return self.observation(self.data)
+
+    def observation(self, data) -> np.ndarray:
+        """The observation of any MjData of this model (the planner rolls policies out in its own)."""
+        return np.concatenate([data.qpos[1:], data.qvel, data.body("torso").xpos]).astype(np.float64)
 
     def velocity(self, qpos_before: np.ndarray, qpos_after: np.ndarray) -> np.ndarray:
         return (qpos_after[..., 0] - qpos_before[..., 0]) / self.dt
@@ -363,7 +366,11 @@ class AntDirEnv(_LocomotionEnv):
         self.direction_vec = np.array([math.cos(rad), math.sin(rad)])
 
     def _get_obs(self) -> np.ndarray:
-        return np.concatenate([self.data.qpos[2:], self.data.qvel]).astype(np.float64)
+        return self.observation(self.data)
+
+    def observation(self, data) -> np.ndarray:
+        """The observation of any MjData of this model (the planner rolls policies out in its own)."""
+        return np.concatenate([data.qpos[2:], data.qvel]).astype(np.float64)
 
     def velocity(self, qpos_before: np.ndarray, qpos_after: np.ndarray) -> np.ndarray:
         return (qpos_after[..., :2] - qpos_before[..., :2]) / self.dt
@@ -557,11 +564,12 @@ class LocomotionSuite(Suite):
     def placeholders(self, goal: float) -> dict[str, str]:
         raise NotImplementedError
 
-    def expert(self, task: str):
+    def expert(self, task: str, prior=None):
+        """The suite's MPPI expert; `prior` (obs -> action) makes it policy-guided (experts/mppi.py)."""
         from tenet.experts.mppi import MPPIExpert
 
         self.check_task(task)
-        return MPPIExpert.for_suite(self.name)
+        return MPPIExpert.for_suite(self.name, prior=prior)
 
 
 class CheetahVelSuite(LocomotionSuite):

@@ -1,0 +1,42 @@
+"""Policy-guided collection: a trained checkpoint's per-task policies steer the MPPI expert.
+
+Why: MPPI's labels are a noisy function of the state (its warm-started plan carries past random
+draws), so cloning them directly stalls far below the expert (Cheetah-Dir, Dec 2026: an MLP fitted
+to 16 episodes explains ~18% of the held-out label variance).  With the policy's own rollout as
+the nominal plan each step (experts/mppi.py `prior_plan`), the label is the policy's action plus the
+planner's improvement; fitting those labels, re-collecting with the new policy and repeating is an
+approximate policy iteration with the planner as the improvement operator (in the spirit of
+PLATO / DAgger-with-MPC).  `tenet-train --guided-rounds R` runs the loop.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+from pathlib import Path
+
+import numpy as np
+
+from tenet.data import Guide
+from tenet.errors import TenetError
+
+
+def guide_from_checkpoint(checkpoint: str | Path, suite, tasks: list[str], encoder=None) -> Guide:
+    """Each task's policy for its first training (L0) description, as a float64 numpy prior."""
+    from tenet.codegen.instantiate import instantiate, load
+    from tenet.policy import reference_act
+
+    ckpt = load(checkpoint)
+    if ckpt.suite != suite.name:
+        raise TenetError(f"guide checkpoint is for {ckpt.suite}, not {suite.name}")
+    sentences = [suite.descriptions(t, "l0")[0] for t in tasks]
+    embeddings = encoder.embed(sentences) if encoder is not None else [None] * len(tasks)
+    digest = hashlib.sha256()
+    priors = {}
+    for task, sentence, z in zip(tasks, sentences, embeddings):
+        pol = instantiate(ckpt, sentence, embedding=z)
+        for arr in (pol.flat, pol.obs_mean, pol.obs_std):
+            digest.update(np.ascontiguousarray(arr).tobytes())
+        digest.update(task.encode())
+        priors[task] = functools.partial(reference_act, pol.spec, pol.flat, pol.obs_mean, pol.obs_std)
+    return Guide(tag=digest.hexdigest()[:10], priors=priors)
