@@ -2,15 +2,21 @@
 inside the locomotion envs, float32 and int8.
 
 Tolerances are test_parity.py's: C == the float32 emulation bit for bit; a random-weight policy
-within 1e-5 of torch and 1e-6 of the float64 reference. No locomotion checkpoint is shipped yet
-(README, Locomotion); the shipped-checkpoint and `tenet-export --checkpoint cheetah-vel` tests of
-commit f189caa come back with it.
+within 1e-5 of torch and 1e-6 of the float64 reference; a trained (shipped) one within 1e-4.
+Ant-Dir has no shipped checkpoint yet (README, Locomotion): its export is covered by the random
+27->8 policy only.
 """
 
 from __future__ import annotations
 
+import os
+import re
+import subprocess
+import sys
+
 import numpy as np
 import pytest
+import torch
 
 from tenet.codegen.cpolicy import make_c_policy
 from tenet.codegen.instantiate import load
@@ -52,3 +58,49 @@ def test_random_locomotion_policy_int8_matches_its_reference(loco):
     c = np.stack([cpol(o) for o in obs])
     assert c.shape == (300, SHAPES[suite][1])
     assert np.array_equal(c, np.stack([cpol.reference(o) for o in obs])), "int8 C differs from its numpy reference"
+
+
+SHIPPED_LOCOMOTION = ("cheetah-vel", "cheetah-dir")
+
+
+def test_the_shipped_locomotion_checkpoints_are_in_the_package():
+    from tenet.pretrained import default_checkpoint_path
+
+    for name in SHIPPED_LOCOMOTION:
+        ck = load(default_checkpoint_path(name))
+        assert ck.suite == name and (ck.spec.obs_dim, ck.spec.act_dim) == (20, 6)
+
+
+@pytest.mark.parametrize("name", SHIPPED_LOCOMOTION)
+def test_shipped_locomotion_checkpoint_parity_in_its_env(name):
+    from tenet.pretrained import default_checkpoint_path
+
+    ck = load(default_checkpoint_path(name))
+    k = len(ck.train_texts) // 2
+    cpol = make_c_policy(ck, ck.train_embeddings[k], sentence=ck.train_texts[k])
+    steps, d_torch, d_ref, d_exact = closed_loop_errors(cpol, name, 200)
+    print(f"shipped {name}: {steps} MuJoCo steps, max |C - torch| {d_torch:.3g}, |C - f64| {d_ref:.3g}")
+    assert d_exact == 0.0 and d_torch <= 1e-4 and d_ref <= 1e-4
+
+
+def test_export_cli_cheetah_vel(tmp_path):
+    from tenet.codegen.cpolicy import load_header
+    from tenet.codegen.instantiate import instantiate
+    from tenet.pretrained import default_checkpoint_path
+
+    sentence = "Move forward with target velocity 1.2 m/s"
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    proc = subprocess.run([sys.executable, "-m", "tenet.codegen.cli", sentence, "--checkpoint", "cheetah-vel",
+                           "-o", "cheetah.h"], cwd=tmp_path, capture_output=True, text=True, env=env, timeout=180)
+    assert proc.returncode == 0, proc.stderr
+    text = (tmp_path / "cheetah.h").read_text()
+    assert "Suite:         cheetah-vel" in text
+    assert re.search(r"#define \w+_OBS_DIM 20\b", text) and re.search(r"#define \w+_ACT_DIM 6\b", text)
+    # the header compiles and matches torch for the sentence it was made from
+    cpol = load_header(tmp_path / "cheetah.h")
+    policy = instantiate(load(default_checkpoint_path("cheetah-vel")), sentence)
+    obs = (policy.obs_mean + policy.obs_std * np.random.default_rng(9).normal(size=(200, 20))).astype(np.float32)
+    c = np.stack([cpol(o) for o in obs])
+    with torch.no_grad():
+        t = policy.torch_policy()(torch.as_tensor(obs)).numpy()
+    assert np.abs(c - t).max() <= 1e-4

@@ -17,7 +17,14 @@ is a sampling planner that uses the env's own MuJoCo model.  Each control step:
 5. execute plan[0] (clipped to [-1, 1]) and shift the plan by one step (warm start).
 
 The plan is reset whenever the env's MuJoCo time goes back to 0 (a new episode) or the env object
-changes, so one expert serves consecutive episodes.  Settings per suite are DESIGN.md §4's measured
+changes, so one expert serves consecutive episodes.
+
+Policy-guided (`prior=` an obs -> action callable, tenet/guided.py): step 2 starts instead from the
+prior's own closed-loop rollout in the planning model (`prior_plan`), with `prior_iterations`
+rounds and no warm start.  The warm-started plan carries the past steps' random draws, so the
+plain expert's action is a noisy function of the state (Cheetah-Dir +1, Dec 2026: a 20-256-128-6
+MLP fitted to 16 episodes has held-out MSE 0.31 against a label variance of 0.375, i.e. the state
+explains ~18%); the guided label is a function of the state, and the guided data fit to MSE ~0.002.  Settings per suite are DESIGN.md §4's measured
 ones.  The cost is all in `rollout` (N x H x frame_skip x iterations physics steps per control step).
 
 Measured here (Dec 2026, one core, while a training job loaded both cores;
