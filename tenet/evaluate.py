@@ -154,6 +154,12 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def trained_tasks(ckpt, suite) -> list[str]:
+    """The suite's training tasks this checkpoint saw (a --tasks subset, or all of them)."""
+    seen = set(ckpt.train_text_tasks)
+    return [t for t in suite.train_tasks if t in seen] or list(suite.train_tasks)
+
+
 def evaluate(args: argparse.Namespace) -> dict:
     from tenet.checkpoint import load_checkpoint
     from tenet.cli import limit_threads
@@ -274,7 +280,7 @@ def evaluate(args: argparse.Namespace) -> dict:
             "command": "tenet-eval " + " ".join(shlex.quote(a) for a in args.argv),
             **({"metric": "return", "max_steps": suite.max_steps} if by_return else {}),
             **({"velocity_window": VELOCITY_WINDOW, "ood_velocity": ood,
-                "train_max_velocity": max(suite.goal(t) for t in suite.train_tasks)} if velocity else {}),
+                "train_max_velocity": max(suite.goal(t) for t in trained_tasks(ckpt, suite))} if velocity else {}),
         },
         eval_seconds=round(time.time() - started, 1),
     )

@@ -78,7 +78,10 @@ def test_shipped_locomotion_checkpoint_parity_in_its_env(name):
     ck = load(default_checkpoint_path(name))
     k = len(ck.train_texts) // 2
     cpol = make_c_policy(ck, ck.train_embeddings[k], sentence=ck.train_texts[k])
-    steps, d_torch, d_ref, d_exact = closed_loop_errors(cpol, name, 200)
+    from tenet.suites import get_suite
+
+    s = get_suite(name)
+    steps, d_torch, d_ref, d_exact = closed_loop_errors(cpol, s.make_env(s.test_tasks[0], "test", 0), 200)
     print(f"shipped {name}: {steps} MuJoCo steps, max |C - torch| {d_torch:.3g}, |C - f64| {d_ref:.3g}")
     assert d_exact == 0.0 and d_torch <= 1e-4 and d_ref <= 1e-4
 

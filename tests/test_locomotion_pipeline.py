@@ -292,3 +292,14 @@ def test_guided_rounds_need_a_planning_expert(capsys):
     assert run(train_main, ["--suite", "mt10", "--guided-rounds", "1"]) != 0
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--guided-rounds needs a planning expert" in err[0]
+
+
+def test_the_figure_marks_the_largest_target_the_checkpoint_was_trained_on():
+    from types import SimpleNamespace
+
+    from tenet.evaluate import trained_tasks
+
+    suite = get_suite("cheetah-vel")
+    subset = SimpleNamespace(train_text_tasks=["vel-1.5", "vel-0.075", "vel-1.5"])
+    assert trained_tasks(subset, suite) == ["vel-0.075", "vel-1.5"]  # suite order, once each
+    assert trained_tasks(SimpleNamespace(train_text_tasks=[]), suite) == list(suite.train_tasks)
