@@ -24,8 +24,10 @@ prior's own closed-loop rollout in the planning model (`prior_plan`), with `prio
 rounds and no warm start.  The warm-started plan carries the past steps' random draws, so the
 plain expert's action is a noisy function of the state (Cheetah-Dir +1, Dec 2026: a 20-256-128-6
 MLP fitted to 16 episodes has held-out MSE 0.31 against a label variance of 0.375, i.e. the state
-explains ~18%); the guided label is a function of the state, and the guided data fit to MSE ~0.002.  Settings per suite are DESIGN.md §4's measured
-ones.  The cost is all in `rollout` (N x H x frame_skip x iterations physics steps per control step).
+explains ~18%); the guided label is a function of the state (training MSE 0.002-0.009 vs 0.019).
+
+Settings per suite are DESIGN.md §4's measured ones.  The cost is all in `rollout`
+(N x H x frame_skip x iterations physics steps per control step).
 
 Measured here (Dec 2026, one core, while a training job loaded both cores;
 DESIGN.md §4's unloaded figures are about half):
