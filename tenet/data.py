@@ -299,8 +299,9 @@ def collect(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: i
     _check_args(episodes_per_task, dart_sigma)
     chosen = _resolve_tasks(s, tasks)
     tag = guide.tag if guide is not None else ""
-    if guide is not None and any(t not in guide.priors for t in chosen):
-        raise TenetError(f"the guide has no policy for {', '.join(t for t in chosen if t not in guide.priors)}")
+    unguided = [] if guide is None else [t for t in chosen if t not in guide.priors]
+    if unguided:
+        raise TenetError(f"the guide has no policy for {', '.join(unguided)}")
     did = dataset_id(s, episodes_per_task, dart_sigma, seed, chosen, tag)
     minari = _use_local_minari()
     if _dataset_path(did).exists():

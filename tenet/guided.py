@@ -38,5 +38,8 @@ def guide_from_checkpoint(checkpoint: str | Path, suite, tasks: list[str], encod
         for arr in (pol.flat, pol.obs_mean, pol.obs_std):
             digest.update(np.ascontiguousarray(arr).tobytes())
         digest.update(task.encode())
-        priors[task] = functools.partial(reference_act, pol.spec, pol.flat, pol.obs_mean, pol.obs_std)
+        # float64 once here: reference_act would otherwise convert the weights at every call
+        # (H calls per planned step); its outputs are the same either way.
+        as64 = [np.asarray(x, np.float64) for x in (pol.flat, pol.obs_mean, pol.obs_std)]
+        priors[task] = functools.partial(reference_act, pol.spec, *as64)
     return Guide(tag=digest.hexdigest()[:10], priors=priors)
