@@ -226,4 +226,45 @@ def test_repaired_peg_expert_lifts_a_grasp_the_script_never_lifts():
         assert _expert_success(env, lambda o: expert.act(o, env), seed=22) is not None
     finally:
         env.close()
-    assert type(s.expert("reach-v3")) is MetaWorldExpert  # every other task keeps its script
+    assert type(s.expert("push-v3")) is MetaWorldExpert  # every other task keeps its script
+
+
+def _final_reach_distance(env, act, seed: int, steps: int) -> float:
+    obs, _ = env.reset(seed=seed)
+    for _ in range(steps):
+        obs, _, _, _, info = env.step(act(obs))
+    return float(info["obj_to_target"])  # reach-v3: gripper centre to goal
+
+
+def test_repaired_reach_expert_ends_on_the_goal_not_at_the_radius():
+    """The script parks the hand on the goal, leaving the gripper's centre 4.5 cm off (the
+    success radius is 5 cm); the repaired expert brings the gripper's centre itself there."""
+    from tenet.experts.metaworld import MetaWorldExpert, ReachExpert
+
+    s = get_suite("mt10")
+    expert = s.expert("reach-v3")
+    assert isinstance(expert, ReachExpert)
+    script = MetaWorldExpert("reach-v3")
+    env = s.make_env("reach-v3", "test", 3)
+    try:
+        assert 0.04 < _final_reach_distance(env, lambda o: script.act(o, env), seed=3, steps=150) < 0.05
+        assert _final_reach_distance(env, lambda o: expert.act(o, env), seed=3, steps=150) < 0.02
+    finally:
+        env.close()
+
+
+def test_repaired_stick_pull_expert_brings_the_handle_onto_a_far_target():
+    """Test variation 1 of stick-pull: the script's handle stops 12.1 cm from the target (radius
+    12 cm); the repaired expert pulls the handle onto the target's x-y line and succeeds."""
+    from tenet.experts.metaworld import MetaWorldExpert, StickPullExpert
+
+    s = get_suite("mt50")
+    expert = s.expert("stick-pull-v3")
+    assert isinstance(expert, StickPullExpert)
+    script = MetaWorldExpert("stick-pull-v3")
+    env = s.make_env("stick-pull-v3", "test", 1)
+    try:
+        assert _expert_success(env, lambda o: script.act(o, env), seed=1) is None
+        assert _expert_success(env, lambda o: expert.act(o, env), seed=1) is not None
+    finally:
+        env.close()

@@ -4,7 +4,9 @@ The scripted policies parse the full 39-d observation, goal included.  In ML1 th
 observation hides the goal, so the expert rebuilds the full observation from the env's true
 goal (`env.unwrapped._target_pos`); the stored observation stays goal-free.
 
-One scripted policy is repaired: peg-insert-side-v3 (see `PegInsertSideExpert`).
+Three scripted policies are repaired, each at a knife-edge success threshold that its clones
+miss: peg-insert-side-v3 (`PegInsertSideExpert`), reach-v3 (`ReachExpert`) and stick-pull-v3
+(`StickPullExpert`).
 """
 
 from __future__ import annotations
@@ -85,7 +87,59 @@ class PegInsertSideExpert(MetaWorldExpert):
         return aim
 
 
+class ReachExpert(MetaWorldExpert):
+    """Meta-World's reach-v3 script, steering the gripper's centre instead of the hand.
+
+    The script drives the observed hand position (obs[0:3]) onto the goal, but success is judged
+    at the gripper's centre (`tcp_center`, between the finger pads), which sits 4.5 cm below the
+    hand: every script episode ends 4.5 cm from the goal, 5 mm inside the 5 cm success radius
+    (measured on 20 test variations: final distance 0.045-0.047). A clone that ends 1 cm off in
+    x-y fails (shipped MT50 checkpoint: reach 0.68, every failure within 1 cm of the radius).
+    Here the hand is aimed at goal + (hand - tcp_center), so the gripper's centre ends on the
+    goal; gain and grip are the script's.
+    """
+
+    GAIN = 5.0  # the script's own
+
+    def act_raw(self, obs: np.ndarray, env: Any) -> np.ndarray:
+        from metaworld.policies.policy import move
+
+        full = self.full_obs(obs, env)
+        action = np.asarray(self.policy.get_action(full), dtype=np.float64).copy()
+        hand_above_tcp = full[:3] - np.asarray(env.unwrapped.tcp_center, dtype=np.float64)
+        action[:3] = move(full[:3], to_xyz=full[GOAL] + hand_above_tcp, p=self.GAIN)
+        return action
+
+
+class StickPullExpert(MetaWorldExpert):
+    """Meta-World's stick-pull-v3 script, pulling the thermos handle itself onto the target.
+
+    Success needs the handle within 12 cm of the target, but the handle slides at z = 0.132 and
+    the target lies at z = 0.02, 11.2 cm lower: only 4.3 cm of x-y error is allowed. The script
+    pulls the HAND to target + (-5 cm, 0, 0), and the handle trails the hand by 2.5 cm in y, so
+    its episodes end 3.6-4.3 cm off in x-y and far targets fail (measured on 20 test
+    variations: 17 successes, all at 11.2-11.5 cm; 3 failures stuck at 12.0-12.1 cm). Here, once
+    the stick is in the handle, the hand is aimed so that the handle's x-y lands on the target's;
+    grasping, insertion, gains and grip are the script's.
+    """
+
+    def act_raw(self, obs: np.ndarray, env: Any) -> np.ndarray:
+        from metaworld.policies.policy import move
+
+        full = self.full_obs(obs, env)
+        action = np.asarray(self.policy.get_action(full), dtype=np.float64).copy()
+        hand, stick, handle, goal = full[:3], full[4:7], full[11:14], full[GOAL]
+        if abs(stick[0] - handle[0]) <= 0.04:  # the script's "inserted, now pull" branch
+            aim = goal + np.array([-0.05, 0.0, 0.0])  # the script's aim, then x-y corrected
+            aim[:2] = goal[:2] + (hand[:2] - handle[:2])
+            action[:3] = move(hand, to_xyz=aim, p=25.0)
+        return action
+
+
+REPAIRED = {"peg-insert-side-v3": PegInsertSideExpert, "reach-v3": ReachExpert,
+            "stick-pull-v3": StickPullExpert}
+
+
 def make_expert(env_name: str, goal_hidden: bool = False) -> MetaWorldExpert:
     """The expert used for `env_name`: the scripted policy, or its repaired version."""
-    cls = PegInsertSideExpert if env_name == "peg-insert-side-v3" else MetaWorldExpert
-    return cls(env_name, goal_hidden=goal_hidden)
+    return REPAIRED.get(env_name, MetaWorldExpert)(env_name, goal_hidden=goal_hidden)

@@ -249,6 +249,9 @@ class MetaWorldSuite(Suite):
 class MTSuite(MetaWorldSuite):
     """MT10 / MT50: tasks are Meta-World env names; the goal is observed (obs[36:39])."""
 
+    # v2 (Dec 2026): repaired reach and stick-pull experts (ML1 has neither task: it stays v1)
+    dataset_version = 2
+
     def __init__(self, name: str, env_names: list[str]):
         self.name = name
         self.task_names = list(env_names)
