@@ -60,18 +60,18 @@ def test_random_locomotion_policy_int8_matches_its_reference(loco):
     assert np.array_equal(c, np.stack([cpol.reference(o) for o in obs])), "int8 C differs from its numpy reference"
 
 
-SHIPPED_LOCOMOTION = ("cheetah-vel", "cheetah-dir")
+SHIPPED_LOCOMOTION = {"cheetah-vel": (20, 6), "cheetah-dir": (20, 6), "ant-dir": (27, 8)}  # obs, act
 
 
 def test_the_shipped_locomotion_checkpoints_are_in_the_package():
     from tenet.pretrained import default_checkpoint_path
 
-    for name in SHIPPED_LOCOMOTION:
+    for name, dims in SHIPPED_LOCOMOTION.items():
         ck = load(default_checkpoint_path(name))
-        assert ck.suite == name and (ck.spec.obs_dim, ck.spec.act_dim) == (20, 6)
+        assert ck.suite == name and (ck.spec.obs_dim, ck.spec.act_dim) == dims
 
 
-@pytest.mark.parametrize("name", SHIPPED_LOCOMOTION)
+@pytest.mark.parametrize("name", list(SHIPPED_LOCOMOTION))
 def test_shipped_locomotion_checkpoint_parity_in_its_env(name):
     from tenet.pretrained import default_checkpoint_path
 
