@@ -94,7 +94,7 @@ class ReachExpert(MetaWorldExpert):
     at the gripper's centre (`tcp_center`, between the finger pads), which sits 4.5 cm below the
     hand: every script episode ends 4.5 cm from the goal, 5 mm inside the 5 cm success radius
     (measured on 20 test variations: final distance 0.045-0.047). A clone that ends 1 cm off in
-    x-y fails (shipped MT50 checkpoint: reach 0.68, every failure within 1 cm of the radius).
+    x-y fails (MT50 trained on the script: reach 0.68, its failures within 1 cm of the radius).
     Here the hand is aimed at goal + (hand - tcp_center), so the gripper's centre ends on the
     goal; gain and grip are the script's.
     """
