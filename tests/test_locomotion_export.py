@@ -3,8 +3,6 @@ inside the locomotion envs, float32 and int8.
 
 Tolerances are test_parity.py's: C == the float32 emulation bit for bit; a random-weight policy
 within 1e-5 of torch and 1e-6 of the float64 reference; a trained (shipped) one within 1e-4.
-Ant-Dir has no shipped checkpoint yet (README, Locomotion): its export is covered by the random
-27->8 policy only.
 """
 
 from __future__ import annotations

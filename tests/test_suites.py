@@ -211,22 +211,33 @@ def _expert_success(env, act, seed: int) -> int | None:
     return None
 
 
-def test_repaired_peg_expert_lifts_a_grasp_the_script_never_lifts():
-    """Test variation 22 of peg-insert-side: the script grasps the peg 2.6 cm below the hand and
-    then pushes down forever; the repaired expert lifts it and inserts it."""
-    from tenet.experts.metaworld import MetaWorldExpert, PegInsertSideExpert
+@pytest.mark.parametrize("suite,task,variation,repaired", [
+    # peg-insert-side: the script grasps the peg 2.6 cm below the hand and then pushes down
+    # forever; the repaired expert lifts it and inserts it
+    ("mt10", "peg-insert-side-v3", 22, "PegInsertSideExpert"),
+    # stick-pull: the script's handle stops 12.1 cm from the target (radius 12 cm); the repaired
+    # expert pulls the handle onto the target's x-y line
+    ("mt50", "stick-pull-v3", 1, "StickPullExpert"),
+])
+def test_repaired_expert_succeeds_where_the_script_fails(suite, task, variation, repaired):
+    from tenet.experts import metaworld
 
-    s = get_suite("mt10")
-    expert = s.expert("peg-insert-side-v3")
-    assert isinstance(expert, PegInsertSideExpert)
-    script = MetaWorldExpert("peg-insert-side-v3")
-    env = s.make_env("peg-insert-side-v3", "test", 22)
+    s = get_suite(suite)
+    expert = s.expert(task)
+    assert isinstance(expert, getattr(metaworld, repaired))
+    script = metaworld.MetaWorldExpert(task)
+    env = s.make_env(task, "test", variation)
     try:
-        assert _expert_success(env, lambda o: script.act(o, env), seed=22) is None
-        assert _expert_success(env, lambda o: expert.act(o, env), seed=22) is not None
+        assert _expert_success(env, lambda o: script.act(o, env), seed=variation) is None
+        assert _expert_success(env, lambda o: expert.act(o, env), seed=variation) is not None
     finally:
         env.close()
-    assert type(s.expert("push-v3")) is MetaWorldExpert  # every other task keeps its script
+
+
+def test_every_other_task_keeps_its_script():
+    from tenet.experts.metaworld import MetaWorldExpert
+
+    assert type(get_suite("mt10").expert("push-v3")) is MetaWorldExpert
 
 
 def _final_reach_distance(env, act, seed: int, steps: int) -> float:
@@ -249,22 +260,5 @@ def test_repaired_reach_expert_ends_on_the_goal_not_at_the_radius():
     try:
         assert 0.04 < _final_reach_distance(env, lambda o: script.act(o, env), seed=3, steps=150) < 0.05
         assert _final_reach_distance(env, lambda o: expert.act(o, env), seed=3, steps=150) < 0.02
-    finally:
-        env.close()
-
-
-def test_repaired_stick_pull_expert_brings_the_handle_onto_a_far_target():
-    """Test variation 1 of stick-pull: the script's handle stops 12.1 cm from the target (radius
-    12 cm); the repaired expert pulls the handle onto the target's x-y line and succeeds."""
-    from tenet.experts.metaworld import MetaWorldExpert, StickPullExpert
-
-    s = get_suite("mt50")
-    expert = s.expert("stick-pull-v3")
-    assert isinstance(expert, StickPullExpert)
-    script = MetaWorldExpert("stick-pull-v3")
-    env = s.make_env("stick-pull-v3", "test", 1)
-    try:
-        assert _expert_success(env, lambda o: script.act(o, env), seed=1) is None
-        assert _expert_success(env, lambda o: expert.act(o, env), seed=1) is not None
     finally:
         env.close()

@@ -42,9 +42,24 @@ class MetaWorldExpert:
         full[GOAL] = env.unwrapped._target_pos
         return full
 
+    GAIN = 25.0  # gain of the hand's move towards a repaired aim (most scripts' own)
+
+    def aim(self, full: np.ndarray, env: Any) -> np.ndarray | None:
+        """Where a repaired expert steers the hand instead of the script (None: the script's)."""
+        return None
+
     def act_raw(self, obs: np.ndarray, env: Any) -> np.ndarray:
-        """The scripted policy's unclipped action (entries may exceed 1)."""
-        return np.asarray(self.policy.get_action(self.full_obs(obs, env)), dtype=np.float64)
+        """The scripted policy's unclipped action (entries may exceed 1), with the hand's motion
+        replaced by a move towards `aim` where a repaired expert gives one."""
+        full = self.full_obs(obs, env)
+        action = np.asarray(self.policy.get_action(full), dtype=np.float64)
+        target = self.aim(full, env)
+        if target is not None:
+            from metaworld.policies.policy import move
+
+            action = action.copy()
+            action[:3] = move(full[:3], to_xyz=target, p=self.GAIN)
+        return action
 
     def act(self, obs: np.ndarray, env: Any) -> np.ndarray:
         return np.clip(self.act_raw(obs, env), -1.0, 1.0)
@@ -65,26 +80,18 @@ class PegInsertSideExpert(MetaWorldExpert):
     LIFT_GAP = 0.03  # original 0.025
     PEG_Z = 0.15  # peg height aimed at while carrying (the original aims the hand at 0.16)
 
-    def act_raw(self, obs: np.ndarray, env: Any) -> np.ndarray:
-        from metaworld.policies.policy import move
-
-        full = self.full_obs(obs, env)
-        action = np.asarray(self.policy.get_action(full), dtype=np.float64).copy()
-        action[:3] = move(full[:3], to_xyz=self.desired_pos(full), p=25.0)
-        return action
-
-    def desired_pos(self, obs: np.ndarray) -> np.ndarray:
-        hand, peg, goal = obs[:3], obs[4:7], obs[GOAL]
+    def aim(self, full: np.ndarray, env: Any) -> np.ndarray:
+        hand, peg, goal = full[:3], full[4:7], full[GOAL]
         hole = np.array([-0.35, goal[1], 0.16])  # the script's own hole line
         if np.linalg.norm(hand[:2] - peg[:2]) > 0.04:
             return peg + np.array([0.0, 0.0, 0.3])
         if abs(hand[2] - peg[2]) > self.LIFT_GAP:
             return peg
         # steer the peg, not the hand: aim = where the hand must be for the peg to be on the line
-        aim = np.array([hole[0], hole[1], self.PEG_Z]) + (hand - peg) * np.array([0.0, 1.0, 1.0])
+        on_line = np.array([hole[0], hole[1], self.PEG_Z]) + (hand - peg) * np.array([0.0, 1.0, 1.0])
         if np.linalg.norm(peg[1:] - hole[1:]) > 0.03:
-            return aim + np.array([0.4, 0.0, 0.0])
-        return aim
+            return on_line + np.array([0.4, 0.0, 0.0])
+        return on_line
 
 
 class ReachExpert(MetaWorldExpert):
@@ -101,14 +108,9 @@ class ReachExpert(MetaWorldExpert):
 
     GAIN = 5.0  # the script's own
 
-    def act_raw(self, obs: np.ndarray, env: Any) -> np.ndarray:
-        from metaworld.policies.policy import move
-
-        full = self.full_obs(obs, env)
-        action = np.asarray(self.policy.get_action(full), dtype=np.float64).copy()
+    def aim(self, full: np.ndarray, env: Any) -> np.ndarray:
         hand_above_tcp = full[:3] - np.asarray(env.unwrapped.tcp_center, dtype=np.float64)
-        action[:3] = move(full[:3], to_xyz=full[GOAL] + hand_above_tcp, p=self.GAIN)
-        return action
+        return full[GOAL] + hand_above_tcp
 
 
 class StickPullExpert(MetaWorldExpert):
@@ -123,17 +125,13 @@ class StickPullExpert(MetaWorldExpert):
     grasping, insertion, gains and grip are the script's.
     """
 
-    def act_raw(self, obs: np.ndarray, env: Any) -> np.ndarray:
-        from metaworld.policies.policy import move
-
-        full = self.full_obs(obs, env)
-        action = np.asarray(self.policy.get_action(full), dtype=np.float64).copy()
+    def aim(self, full: np.ndarray, env: Any) -> np.ndarray | None:
         hand, stick, handle, goal = full[:3], full[4:7], full[11:14], full[GOAL]
-        if abs(stick[0] - handle[0]) <= 0.04:  # the script's "inserted, now pull" branch
-            aim = goal + np.array([-0.05, 0.0, 0.0])  # the script's aim, then x-y corrected
-            aim[:2] = goal[:2] + (hand[:2] - handle[:2])
-            action[:3] = move(hand, to_xyz=aim, p=25.0)
-        return action
+        if abs(stick[0] - handle[0]) > 0.04:  # not yet in the script's "inserted, now pull" branch
+            return None
+        target = goal + np.array([-0.05, 0.0, 0.0])  # the script's aim, then x-y corrected
+        target[:2] = goal[:2] + (hand[:2] - handle[:2])
+        return target
 
 
 REPAIRED = {"peg-insert-side-v3": PegInsertSideExpert, "reach-v3": ReachExpert,
