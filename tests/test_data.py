@@ -120,9 +120,9 @@ def test_resume_reuse_and_worker_count_independence(cache):
 
 
 def test_dataset_ids_encode_the_setting(cache):
-    assert data.dataset_id("mt10", 40, 0.0, 0) == "tenet/mt10-e40-dart0p00-s0-v2"
+    assert data.dataset_id("mt10", 40, 0.0, 0) == "tenet/mt10-e40-dart0p00-s0-v3"
     assert data.dataset_id("mt10", 40, 0.0, 0, tasks=list(get_suite("mt10").task_names)) \
-        == "tenet/mt10-e40-dart0p00-s0-v2"
+        == "tenet/mt10-e40-dart0p00-s0-v3"
     assert data.dataset_id("ml1-pick-place", 5, 0.25, 2) == "tenet/ml1-pick-place-e5-dart0p25-s2-v1"
     a = data.dataset_id("mt10", 40, 0.0, 0, tasks=["reach-v3", "push-v3"])
     b = data.dataset_id("mt10", 40, 0.0, 0, tasks=["push-v3", "reach-v3"])

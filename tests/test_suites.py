@@ -262,3 +262,19 @@ def test_repaired_reach_expert_ends_on_the_goal_not_at_the_radius():
         assert _final_reach_distance(env, lambda o: expert.act(o, env), seed=3, steps=150) < 0.02
     finally:
         env.close()
+
+
+@pytest.mark.parametrize("task", ["door-close-v3", "door-open-v3"])
+def test_expert_leaves_the_observation_it_is_given_untouched(task):
+    """These two scripts edit their input in place (door-close shifts the door's position by
+    (5, 12, 10) cm); the stored observation is the one the expert was given, so it must survive."""
+    s = get_suite("mt50")
+    env = s.make_env(task, "train", 0)
+    try:
+        obs, _ = env.reset(seed=0)
+        obs = np.asarray(obs, dtype=np.float64)
+        before = obs.copy()
+        s.expert(task).act(obs, env)
+        np.testing.assert_array_equal(obs, before)
+    finally:
+        env.close()

@@ -34,12 +34,12 @@ class MetaWorldExpert:
         self.policy = ENV_POLICY_MAP[env_name]()
 
     def full_obs(self, obs: np.ndarray, env: Any) -> np.ndarray:
-        """The observation the scripted policy expects (true goal in obs[36:39])."""
-        obs = np.asarray(obs, dtype=np.float64)
-        if not self.goal_hidden:
-            return obs
-        full = obs.copy()
-        full[GOAL] = env.unwrapped._target_pos
+        """The observation the scripted policy expects (true goal in obs[36:39]), always a fresh
+        copy: door-open-v3's and door-close-v3's scripts edit the array they are given in place,
+        which would corrupt the caller's (stored) observation."""
+        full = np.array(obs, dtype=np.float64)
+        if self.goal_hidden:
+            full[GOAL] = env.unwrapped._target_pos
         return full
 
     GAIN = 25.0  # gain of the hand's move towards a repaired aim (most scripts' own)

@@ -250,7 +250,9 @@ class MTSuite(MetaWorldSuite):
     """MT10 / MT50: tasks are Meta-World env names; the goal is observed (obs[36:39])."""
 
     # v2 (Dec 2026): repaired reach and stick-pull experts (ML1 has neither task: it stays v1)
-    dataset_version = 2
+    # v3 (Dec 2026): door-open/door-close observations stored as observed (their scripts used to
+    # edit the stored array in place); ML1 (pick-place) was never affected
+    dataset_version = 3
 
     def __init__(self, name: str, env_names: list[str]):
         self.name = name
