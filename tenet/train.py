@@ -32,7 +32,7 @@ PROG = "tenet-train"
 @dataclass
 class TrainArgs:
     suite: str = "mt10"
-    """benchmark suite (mt10, mt50, ml1-pick-place)"""
+    """benchmark suite (mt10, mt50, ml1-pick-place, cheetah-vel, cheetah-dir, ant-dir)"""
     encoder: str = "minilm"
     """frozen text encoder: 'minilm' (shipped) or a local Hugging Face model directory"""
     pooling: str | None = None
@@ -58,6 +58,7 @@ class TrainArgs:
     lr: float = 1e-3
     """peak AdamW learning rate (cosine decay to 1% after a short warm-up)"""
     weight_decay: float = 0.0
+    """AdamW decoupled weight decay on every hypernetwork parameter"""
     hidden: str = "256,128"
     """hidden sizes of the generated MLP: 39-256-128-4 = 43,652 parameters on Meta-World"""
     cond_dim: int = 64
@@ -105,7 +106,8 @@ def parse_args(argv: list[str] | None) -> TrainArgs:
     docs = field_docs(TrainArgs)
     for f in fields(TrainArgs):
         flag = "--" + f.name.replace("_", "-")
-        doc = docs.get(f.name, "") + (f" (default: {f.default})" if f.default not in ("", None) else "")
+        doc = docs.get(f.name, "").replace("%", "%%")  # argparse formats help strings with %
+        doc += f" (default: {f.default})" if f.default not in ("", None) else ""
         if f.type in ("bool", bool):
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default, help=doc)
         else:

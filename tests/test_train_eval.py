@@ -167,3 +167,16 @@ def test_keep_freed_memory_is_harmless_and_says_whether_it_applied():
         import platform
 
         assert applied == (platform.libc_ver()[0] == "glibc")
+
+
+def test_train_help_renders_every_option_and_names_every_suite(capsys):
+    from tenet.suites import SUITE_NAMES
+
+    with pytest.raises(SystemExit) as exit_info:
+        train_main(["--help"])
+    assert exit_info.value.code == 0
+    text = " ".join(capsys.readouterr().out.split()).replace("- ", "-")  # argparse wraps at hyphens
+    assert "cosine decay to 1% after" in text  # a bare % in a help string used to garble it
+    assert "option_strings" not in text
+    for name in SUITE_NAMES:
+        assert name in text
