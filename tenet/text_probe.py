@@ -1,0 +1,150 @@
+"""How much of a task's number can be read off the frozen encoder's embedding of a sentence?
+
+A linear (ridge) readout is fitted from the embeddings of the training sentences to the training
+goals (Cheetah-Vel: velocity; Ant-Dir: the direction's (cos, sin)) and applied to the held-out
+sentences of the held-out goals.  Its error is a floor for a direct TeNet policy: a hypernetwork
+conditioned on the same embedding must tell the held-out targets apart from the same vectors.
+The ridge weight is chosen by leave-one-goal-out cross-validation on the training goals, never on
+the held-out ones.
+
+    python -m tenet.text_probe --suite cheetah-vel [--encoder DIR] [--levels L0,L1,L2]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from tenet.errors import TenetError
+
+PROG = "tenet-text-probe"
+LEVELS = {"L0": "l0_test", "L1": "l1", "L2": "l2"}
+RIDGES = (1e-4, 1e-3, 1e-2, 1e-1, 1.0)
+
+
+def goal_targets(suite_name: str, goals: np.ndarray) -> np.ndarray:
+    """What the readout predicts: velocity (n, 1), or a direction as (cos, sin) (n, 2)."""
+    if suite_name == "cheetah-vel":
+        return goals[:, None]
+    if suite_name == "ant-dir":
+        rad = np.deg2rad(goals)
+        return np.stack([np.cos(rad), np.sin(rad)], axis=1)
+    raise TenetError(f"the text probe needs a suite with a continuous goal (cheetah-vel, ant-dir), not {suite_name}")
+
+
+def goal_error(suite_name: str, predicted: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """|predicted - instructed| in the goal's unit: m/s, or degrees of heading."""
+    if suite_name == "cheetah-vel":
+        return np.abs(predicted[:, 0] - goals)
+    heading = np.rad2deg(np.arctan2(predicted[:, 1], predicted[:, 0]))
+    return np.abs((heading - goals + 180.0) % 360.0 - 180.0)
+
+
+def read_out(suite_name: str, predicted: np.ndarray) -> np.ndarray:
+    if suite_name == "cheetah-vel":
+        return predicted[:, 0]
+    return np.rad2deg(np.arctan2(predicted[:, 1], predicted[:, 0])) % 360.0
+
+
+def ridge_fit(x: np.ndarray, y: np.ndarray, ridge: float) -> np.ndarray:
+    """Weights (dim + 1, k) of y ~ [x, 1] w, the intercept unpenalised."""
+    a = np.c_[x, np.ones(len(x))]
+    penalty = ridge * np.eye(a.shape[1])
+    penalty[-1, -1] = 0.0
+    return np.linalg.solve(a.T @ a + penalty, a.T @ y)
+
+
+def ridge_predict(w: np.ndarray, x: np.ndarray) -> np.ndarray:
+    return np.c_[x, np.ones(len(x))] @ w
+
+
+def choose_ridge(suite_name: str, x: np.ndarray, goals: np.ndarray) -> tuple[float, dict[float, float]]:
+    """Leave-one-goal-out mean error of each ridge weight on the training sentences."""
+    y = goal_targets(suite_name, goals)
+    scores = {}
+    for ridge in RIDGES:
+        errors = []
+        for g in np.unique(goals):
+            held = goals == g
+            w = ridge_fit(x[~held], y[~held], ridge)
+            errors.append(goal_error(suite_name, ridge_predict(w, x[held]), goals[held]).mean())
+        scores[ridge] = float(np.mean(errors))
+    return min(scores, key=scores.get), scores
+
+
+def probe(suite_name: str, encoder_name: str, levels: list[str]) -> dict:
+    from tenet.suites import get_suite
+    from tenet.text import load_encoder
+
+    suite = get_suite(suite_name)
+    goal_targets(suite.name, np.zeros(1))  # the suite check, before the encoder loads
+    encoder = load_encoder(encoder_name)
+    train_texts, train_goals = [], []
+    for task in suite.train_tasks:
+        for text in suite.descriptions(task, "l0"):
+            train_texts.append(text)
+            train_goals.append(suite.goal(task))
+    x = encoder.embed(train_texts, prog=PROG).astype(np.float64)
+    goals = np.array(train_goals, dtype=np.float64)
+    ridge, cv = choose_ridge(suite.name, x, goals)
+    w = ridge_fit(x, goal_targets(suite.name, goals), ridge)
+    train_error = float(goal_error(suite.name, ridge_predict(w, x), goals).mean())
+    result = {"suite": suite.name, "encoder": encoder.id, "ridge": ridge, "cv_error": cv,
+              "train_error": train_error, "levels": {}}
+    for level in levels:
+        per_task = {}
+        for task in suite.test_tasks:
+            texts = suite.descriptions(task, LEVELS[level])
+            xt = encoder.embed(texts, prog=PROG).astype(np.float64)
+            g = np.full(len(texts), suite.goal(task))
+            pred = ridge_predict(w, xt)
+            per_task[task] = {"instructed": float(suite.goal(task)),
+                              "read_out_mean": float(read_out(suite.name, pred).mean()),
+                              "error": float(goal_error(suite.name, pred, g).mean())}
+        result["levels"][level] = {"per_task": per_task,
+                                   "mean_error": float(np.mean([v["error"] for v in per_task.values()]))}
+    return result
+
+
+def report(result: dict) -> str:
+    unit = "m/s" if result["suite"] == "cheetah-vel" else "deg"
+    lines = [f"{PROG}: {result['suite']}, encoder {result['encoder']}; ridge {result['ridge']:g} chosen by "
+             f"leave-one-goal-out CV on the training sentences (CV error {result['cv_error'][result['ridge']]:.3f} "
+             f"{unit}; train error {result['train_error']:.3f} {unit})"]
+    for level, block in result["levels"].items():
+        lines.append(f"[{level}] task            instructed   linear read-out (mean)   |error| ({unit})")
+        for task, v in block["per_task"].items():
+            lines.append(f"     {task:16s} {v['instructed']:9.3f}   {v['read_out_mean']:12.3f}   {v['error']:14.3f}")
+        lines.append(f"     mean error {block['mean_error']:.3f} {unit} (over the held-out sentences of each goal)")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    from tenet.cli import run_main
+
+    def body(argv: list[str] | None) -> int:
+        p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+        p.add_argument("--suite", default="cheetah-vel", help="cheetah-vel or ant-dir (default: cheetah-vel)")
+        p.add_argument("--encoder", default="minilm", help="'minilm' or a local Hugging Face model directory")
+        p.add_argument("--levels", default="L0", help="held-out description levels, e.g. L0,L1,L2 (default: L0)")
+        p.add_argument("--json", default=None, help="also write the result as JSON to this path")
+        a = p.parse_args(argv)
+        levels = [lv.strip() for lv in a.levels.split(",") if lv.strip()]
+        bad = [lv for lv in levels if lv not in LEVELS]
+        if bad or not levels:
+            raise TenetError(f"unknown level {', '.join(bad) or '(none)'} (expected L0, L1, L2)")
+        result = probe(a.suite, a.encoder, levels)
+        print(report(result))
+        if a.json:
+            from tenet.evaluate import write_json
+
+            write_json(a.json, result)
+            print(f"{PROG}: wrote {a.json}")
+        return 0
+
+    run_main(body, PROG, argv)
+
+
+if __name__ == "__main__":
+    main()
