@@ -19,7 +19,7 @@ import math
 import shlex
 import sys
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -83,6 +83,9 @@ class TrainArgs:
     """episodes per task collected in each guided round"""
     guided_keep: int = 3
     """each guided round fits the data of this many latest guided rounds"""
+    guided_steps: int = 0
+    """optimiser steps of each guided round's fit (0 = --steps); guided labels are a function of the
+    state, so longer fits help there (Ant-Dir, Dec 2026) where they hurt on plain MPPI labels"""
     threads: int = 1
     """torch threads (one is fastest for these sizes on 2 cores)"""
     workers: int = 2
@@ -158,8 +161,8 @@ def train(args: TrainArgs, command: str) -> Path:
     dart = suite.default_dart if args.dart is None else args.dart
     if args.steps <= 0 or episodes <= 0 or args.batch_per_task <= 0 or args.tasks_per_step <= 0:
         raise TenetError("--steps, --episodes, --batch-per-task and --tasks-per-step must be positive")
-    if args.guided_rounds < 0 or args.guided_episodes <= 0 or args.guided_keep <= 0:
-        raise TenetError("--guided-rounds must be >= 0, --guided-episodes and --guided-keep positive")
+    if args.guided_rounds < 0 or args.guided_episodes <= 0 or args.guided_keep <= 0 or args.guided_steps < 0:
+        raise TenetError("--guided-rounds and --guided-steps must be >= 0, --guided-episodes and --guided-keep positive")
     if args.guided_rounds and suite.expert_name != "mppi":
         raise TenetError(f"--guided-rounds needs a planning expert (locomotion suites), not {suite.name}")
     if args.head_dtype not in HEAD_DTYPES:
@@ -188,6 +191,7 @@ def train(args: TrainArgs, command: str) -> Path:
 
     checkpoint = fit(args, command, suite, tasks, encoder, demos, round_path(out, 0))
     rounds: list = []
+    round_args = replace(args, steps=args.guided_steps or args.steps)
     for k in range(1, args.guided_rounds + 1):
         guide = guide_from_checkpoint(checkpoint, suite, tasks, encoder)
         print(f"{PROG}: guided round {k}/{args.guided_rounds}: collecting with MPPI steered by "
@@ -196,7 +200,7 @@ def train(args: TrainArgs, command: str) -> Path:
                                  tasks=tasks, workers=args.workers, progress=args.progress, guide=guide))
         kept = rounds[-args.guided_keep:]
         info = {"guided_round": k, "guide": guide.tag, "datasets": [d.dataset_id for d in kept]}
-        checkpoint = fit(args, command, suite, tasks, encoder, concat_demos(kept),
+        checkpoint = fit(round_args, command, suite, tasks, encoder, concat_demos(kept),
                          out if k == args.guided_rounds else round_path(out, k), info)
     return checkpoint
 

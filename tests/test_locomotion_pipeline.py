@@ -303,3 +303,16 @@ def test_the_figure_marks_the_largest_target_the_checkpoint_was_trained_on():
     subset = SimpleNamespace(train_text_tasks=["vel-1.5", "vel-0.075", "vel-1.5"])
     assert trained_tasks(subset, suite) == ["vel-0.075", "vel-1.5"]  # suite order, once each
     assert trained_tasks(SimpleNamespace(train_text_tasks=[]), suite) == list(suite.train_tasks)
+
+
+def test_guided_steps_lengthen_only_the_guided_fits(cache, short_expert, tmp_path):
+    from tenet.checkpoint import load_checkpoint
+    from tenet.train import main as train_main
+
+    out = tmp_path / "cd.safetensors"
+    assert run(train_main, ["--suite", "cheetah-dir", "--episodes", "1", "--steps", "3", "--eval-every", "0",
+                            "--batch-per-task", "4", "--workers", "1", "--no-progress", "--guided-rounds", "1",
+                            "--guided-episodes", "1", "--guided-steps", "7", "--out", str(out)]) == 0
+    r0, final = load_checkpoint(tmp_path / "cd.round0.safetensors"), load_checkpoint(out)
+    assert r0.metrics["history"][-1]["step"] == 2 and final.metrics["history"][-1]["step"] == 6
+    assert run(train_main, ["--suite", "cheetah-dir", "--guided-rounds", "1", "--guided-steps", "-1"]) == 2
