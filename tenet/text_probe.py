@@ -17,34 +17,41 @@ import argparse
 import numpy as np
 
 from tenet.errors import TenetError
+from tenet.evaluate import LEVELS, parse_levels, write_json
 
 PROG = "tenet-text-probe"
-LEVELS = {"L0": "l0_test", "L1": "l1", "L2": "l2"}
 RIDGES = (1e-4, 1e-3, 1e-2, 1e-1, 1.0)
+PROBED_SUITES = ("cheetah-vel", "ant-dir")  # the suites whose goal is a continuous number
+
+
+def check_probed_suite(suite_name: str) -> None:
+    if suite_name not in PROBED_SUITES:
+        raise TenetError(f"the text probe needs a suite with a continuous goal ({', '.join(PROBED_SUITES)}), "
+                         f"not {suite_name}")
 
 
 def goal_targets(suite_name: str, goals: np.ndarray) -> np.ndarray:
     """What the readout predicts: velocity (n, 1), or a direction as (cos, sin) (n, 2)."""
+    check_probed_suite(suite_name)
     if suite_name == "cheetah-vel":
         return goals[:, None]
-    if suite_name == "ant-dir":
-        rad = np.deg2rad(goals)
-        return np.stack([np.cos(rad), np.sin(rad)], axis=1)
-    raise TenetError(f"the text probe needs a suite with a continuous goal (cheetah-vel, ant-dir), not {suite_name}")
+    rad = np.deg2rad(goals)
+    return np.stack([np.cos(rad), np.sin(rad)], axis=1)
+
+
+def read_out(suite_name: str, predicted: np.ndarray) -> np.ndarray:
+    """The goal a prediction stands for: m/s, or a heading in degrees [0, 360)."""
+    if suite_name == "cheetah-vel":
+        return predicted[:, 0]
+    return np.rad2deg(np.arctan2(predicted[:, 1], predicted[:, 0])) % 360.0
 
 
 def goal_error(suite_name: str, predicted: np.ndarray, goals: np.ndarray) -> np.ndarray:
     """|predicted - instructed| in the goal's unit: m/s, or degrees of heading."""
+    difference = read_out(suite_name, predicted) - goals
     if suite_name == "cheetah-vel":
-        return np.abs(predicted[:, 0] - goals)
-    heading = np.rad2deg(np.arctan2(predicted[:, 1], predicted[:, 0]))
-    return np.abs((heading - goals + 180.0) % 360.0 - 180.0)
-
-
-def read_out(suite_name: str, predicted: np.ndarray) -> np.ndarray:
-    if suite_name == "cheetah-vel":
-        return predicted[:, 0]
-    return np.rad2deg(np.arctan2(predicted[:, 1], predicted[:, 0])) % 360.0
+        return np.abs(difference)
+    return np.abs((difference + 180.0) % 360.0 - 180.0)
 
 
 def ridge_fit(x: np.ndarray, y: np.ndarray, ridge: float) -> np.ndarray:
@@ -78,7 +85,7 @@ def probe(suite_name: str, encoder_name: str, levels: list[str]) -> dict:
     from tenet.text import load_encoder
 
     suite = get_suite(suite_name)
-    goal_targets(suite.name, np.zeros(1))  # the suite check, before the encoder loads
+    check_probed_suite(suite.name)  # before the encoder loads
     encoder = load_encoder(encoder_name)
     train_texts, train_goals = [], []
     for task in suite.train_tasks:
@@ -130,15 +137,9 @@ def main(argv: list[str] | None = None) -> None:
         p.add_argument("--levels", default="L0", help="held-out description levels, e.g. L0,L1,L2 (default: L0)")
         p.add_argument("--json", default=None, help="also write the result as JSON to this path")
         a = p.parse_args(argv)
-        levels = [lv.strip() for lv in a.levels.split(",") if lv.strip()]
-        bad = [lv for lv in levels if lv not in LEVELS]
-        if bad or not levels:
-            raise TenetError(f"unknown level {', '.join(bad) or '(none)'} (expected L0, L1, L2)")
-        result = probe(a.suite, a.encoder, levels)
+        result = probe(a.suite, a.encoder, parse_levels(a.levels))
         print(report(result))
         if a.json:
-            from tenet.evaluate import write_json
-
             write_json(a.json, result)
             print(f"{PROG}: wrote {a.json}")
         return 0
