@@ -210,13 +210,15 @@ def _write_npz_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
 
 
 def collect_task(suite_name: str, task: str, episodes: int, dart_sigma: float, seed: int,
-                 shard: str | Path | None = None, prior=None, on_episode=None) -> dict[str, Any]:
+                 shard: str | Path | None = None, prior=None, prior_iterations: int = 1,
+                 on_episode=None) -> dict[str, Any]:
     """Collect one task's episodes (in a worker or inline); writes `shard` if given; `prior`
-    (obs -> action, picklable) guides the expert (locomotion's policy-guided MPPI)."""
+    (obs -> action, picklable) guides the expert (locomotion's policy-guided MPPI) with
+    `prior_iterations` planner iterations per step."""
     from tenet.suites import get_suite
 
     suite = get_suite(suite_name)
-    expert = suite.expert(task) if prior is None else suite.expert(task, prior=prior)
+    expert = suite.expert(task) if prior is None else suite.expert(task, prior=prior, prior_iterations=prior_iterations)
     rng = task_rng(seed, task)
     n_var = suite.n_variations(task, "train")
     env = suite.make_env(task, "train", 0)
@@ -289,6 +291,7 @@ class Guide:
 
     tag: str
     priors: dict[str, Any]  # task -> picklable obs -> action
+    iterations: int = 1  # planner iterations per guided step (part of the tag when not 1)
 
 
 def collect(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: int = 0,
@@ -311,14 +314,15 @@ def collect(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: i
     if missing:
         _collect_shards(s.name, missing, episodes_per_task, float(dart_sigma), int(seed), shards,
                         workers, progress, total_tasks=len(chosen),
-                        priors=None if guide is None else guide.priors)
+                        priors=None if guide is None else guide.priors,
+                        prior_iterations=1 if guide is None else guide.iterations)
     _assemble(minari, s, did, chosen, shards, episodes_per_task, dart_sigma, seed, tag)
     return did
 
 
 def _collect_shards(suite_name: str, tasks: list[str], episodes: int, sigma: float, seed: int,
                     shards: Path, workers: int, progress: bool, total_tasks: int,
-                    priors: dict[str, Any] | None = None) -> None:
+                    priors: dict[str, Any] | None = None, prior_iterations: int = 1) -> None:
     from tqdm import tqdm
 
     from tenet.suites import get_suite
@@ -339,8 +343,8 @@ def _collect_shards(suite_name: str, tasks: list[str], episodes: int, sigma: flo
         else:
             bar.set_postfix_str(f"{res['task']} {value:.2f}, mean {mean:.3f}")
 
-    jobs = [(suite_name, t, episodes, sigma, seed, str(shards / f"{t}.npz"), None if priors is None else priors[t])
-            for t in tasks]
+    jobs = [(suite_name, t, episodes, sigma, seed, str(shards / f"{t}.npz"), None if priors is None else priors[t],
+             prior_iterations) for t in tasks]
     try:
         if workers <= 1 or len(jobs) == 1:
             for job in jobs:

@@ -21,8 +21,12 @@ from tenet.data import Guide
 from tenet.errors import TenetError
 
 
-def guide_from_checkpoint(checkpoint: str | Path, suite, tasks: list[str], encoder=None) -> Guide:
-    """Each task's policy for its first training (L0) description, as a float64 numpy prior."""
+def guide_from_checkpoint(checkpoint: str | Path, suite, tasks: list[str], encoder=None,
+                          iterations: int = 1) -> Guide:
+    """Each task's policy for its first training (L0) description, as a float64 numpy prior;
+    the expert runs `iterations` planner iterations per step on top of it."""
+    if iterations < 1:
+        raise TenetError(f"guided planner iterations must be >= 1 (got {iterations})")
     from tenet.codegen.instantiate import instantiate, load
     from tenet.policy import reference_act
 
@@ -42,4 +46,6 @@ def guide_from_checkpoint(checkpoint: str | Path, suite, tasks: list[str], encod
         # (H calls per planned step); its outputs are the same either way.
         as64 = [np.asarray(x, np.float64) for x in (pol.flat, pol.obs_mean, pol.obs_std)]
         priors[task] = functools.partial(reference_act, pol.spec, *as64)
-    return Guide(tag=digest.hexdigest()[:10], priors=priors)
+    if iterations != 1:  # 1 adds nothing, so the datasets of one-iteration guides keep their names
+        digest.update(f"prior_iterations={iterations}".encode())
+    return Guide(tag=digest.hexdigest()[:10], priors=priors, iterations=iterations)

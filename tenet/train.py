@@ -86,6 +86,9 @@ class TrainArgs:
     guided_steps: int = 0
     """optimiser steps of each guided round's fit (0 = --steps); guided labels are a function of the
     state, so longer fits help there (Ant-Dir, Dec 2026) where they hurt on plain MPPI labels"""
+    guided_iterations: int = 1
+    """planner iterations per guided step on top of the policy's rollout: a larger improvement per
+    round at proportional collection cost (the guided datasets' names record it when not 1)"""
     threads: int = 1
     """torch threads (one is fastest for these sizes on 2 cores)"""
     workers: int = 2
@@ -161,8 +164,10 @@ def train(args: TrainArgs, command: str) -> Path:
     dart = suite.default_dart if args.dart is None else args.dart
     if args.steps <= 0 or episodes <= 0 or args.batch_per_task <= 0 or args.tasks_per_step <= 0:
         raise TenetError("--steps, --episodes, --batch-per-task and --tasks-per-step must be positive")
-    if args.guided_rounds < 0 or args.guided_episodes <= 0 or args.guided_keep <= 0 or args.guided_steps < 0:
-        raise TenetError("--guided-rounds and --guided-steps must be >= 0, --guided-episodes and --guided-keep positive")
+    if (args.guided_rounds < 0 or args.guided_episodes <= 0 or args.guided_keep <= 0 or args.guided_steps < 0
+            or args.guided_iterations <= 0):
+        raise TenetError("--guided-rounds and --guided-steps must be >= 0, --guided-episodes, --guided-keep and "
+                         "--guided-iterations positive")
     if args.guided_rounds and suite.expert_name != "mppi":
         raise TenetError(f"--guided-rounds needs a planning expert (locomotion suites), not {suite.name}")
     if args.head_dtype not in HEAD_DTYPES:
@@ -193,7 +198,7 @@ def train(args: TrainArgs, command: str) -> Path:
     rounds: list = []
     round_args = replace(args, steps=args.guided_steps or args.steps)
     for k in range(1, args.guided_rounds + 1):
-        guide = guide_from_checkpoint(checkpoint, suite, tasks, encoder)
+        guide = guide_from_checkpoint(checkpoint, suite, tasks, encoder, args.guided_iterations)
         print(f"{PROG}: guided round {k}/{args.guided_rounds}: collecting with MPPI steered by "
               f"{checkpoint} (guide {guide.tag})", flush=True)
         rounds.append(load_demos(suite, args.guided_episodes, dart_sigma=dart, seed=args.data_seed + k,

@@ -316,3 +316,32 @@ def test_guided_steps_lengthen_only_the_guided_fits(cache, short_expert, tmp_pat
     r0, final = load_checkpoint(tmp_path / "cd.round0.safetensors"), load_checkpoint(out)
     assert r0.metrics["history"][-1]["step"] == 2 and final.metrics["history"][-1]["step"] == 6
     assert run(train_main, ["--suite", "cheetah-dir", "--guided-rounds", "1", "--guided-steps", "-1"]) == 2
+
+
+def test_guided_iterations_reach_the_planner_and_name_the_data(cache, short_expert, tmp_path, monkeypatch):
+    from tenet.checkpoint import load_checkpoint
+    from tenet.guided import guide_from_checkpoint
+    from tenet.text import load_encoder
+    from tenet.train import main as train_main
+
+    planned = []  # prior_iterations of every guided expert built (collection runs inline: --workers 1)
+    original = mppi.MPPIExpert.__init__
+
+    def spy(self, config=mppi.MPPIConfig(), prior=None):
+        original(self, config, prior)
+        if prior is not None:
+            planned.append(config.prior_iterations)
+
+    monkeypatch.setattr(mppi.MPPIExpert, "__init__", spy)
+    out = tmp_path / "cd.safetensors"
+    assert run(train_main, ["--suite", "cheetah-dir", "--episodes", "1", "--steps", "3", "--eval-every", "0",
+                            "--batch-per-task", "4", "--workers", "1", "--no-progress", "--guided-rounds", "1",
+                            "--guided-episodes", "1", "--guided-iterations", "3", "--out", str(out)]) == 0
+    assert planned == [3, 3]  # one guided expert per task, each planning 3 iterations per step
+    suite, r0 = get_suite("cheetah-dir"), tmp_path / "cd.round0.safetensors"
+    tasks = list(suite.train_tasks)
+    tag = load_checkpoint(out).metrics["guide"]
+    assert guide_from_checkpoint(r0, suite, tasks, load_encoder(), iterations=3).tag == tag
+    one = guide_from_checkpoint(r0, suite, tasks, load_encoder())
+    assert one.tag != tag and one.iterations == 1  # other labels, so another dataset name
+    assert run(train_main, ["--suite", "cheetah-dir", "--guided-rounds", "1", "--guided-iterations", "0"]) != 0

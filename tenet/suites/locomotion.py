@@ -564,12 +564,15 @@ class LocomotionSuite(Suite):
     def placeholders(self, goal: float) -> dict[str, str]:
         raise NotImplementedError
 
-    def expert(self, task: str, prior=None):
-        """The suite's MPPI expert; `prior` (obs -> action) makes it policy-guided (experts/mppi.py)."""
+    def expert(self, task: str, prior=None, prior_iterations: int = 1):
+        """The suite's MPPI expert; `prior` (obs -> action) makes it policy-guided (experts/mppi.py),
+        with `prior_iterations` planner iterations per step."""
         from tenet.experts.mppi import MPPIExpert
 
         self.check_task(task)
-        return MPPIExpert.for_suite(self.name, prior=prior)
+        if prior is None:
+            return MPPIExpert.for_suite(self.name)
+        return MPPIExpert.for_suite(self.name, prior=prior, prior_iterations=prior_iterations)
 
 
 class CheetahVelSuite(LocomotionSuite):
