@@ -86,6 +86,9 @@ class TrainArgs:
     guided_steps: int = 0
     """optimiser steps of each guided round's fit (0 = --steps); guided labels are a function of the
     state, so longer fits help there (Ant-Dir, Dec 2026) where they hurt on plain MPPI labels"""
+    guided_from: str = ""
+    """steer the first guided round with this checkpoint (shipped name or path) instead of fitting
+    round 0 to the plain demos: continues an earlier guided run with other round settings"""
     guided_iterations: int = 1
     """planner iterations per guided step on top of the policy's rollout: a larger improvement per
     round at proportional collection cost (the guided datasets' names record it when not 1)"""
@@ -186,15 +189,22 @@ def train(args: TrainArgs, command: str) -> Path:
         out.parent.mkdir(parents=True, exist_ok=True)
     if not out.parent.is_dir():
         raise TenetError(f"output directory '{out.parent}' does not exist")
+    if args.guided_from and not args.guided_rounds:
+        raise TenetError("--guided-from needs --guided-rounds (it only steers guided rounds)")
     encoder = load_encoder(args.encoder, args.pooling)
-    demos = load_demos(suite, episodes, dart_sigma=dart, seed=args.data_seed, tasks=tasks,
-                       workers=args.workers, progress=args.progress)
-    if not args.guided_rounds:
-        return fit(args, command, suite, tasks, encoder, demos, out)
+    if args.guided_from:
+        from tenet.checkpoint import resolve_checkpoint
+
+        checkpoint = resolve_checkpoint(args.guided_from)
+    else:
+        demos = load_demos(suite, episodes, dart_sigma=dart, seed=args.data_seed, tasks=tasks,
+                           workers=args.workers, progress=args.progress)
+        if not args.guided_rounds:
+            return fit(args, command, suite, tasks, encoder, demos, out)
+        checkpoint = fit(args, command, suite, tasks, encoder, demos, round_path(out, 0))
     from tenet.data import concat_demos
     from tenet.guided import guide_from_checkpoint
 
-    checkpoint = fit(args, command, suite, tasks, encoder, demos, round_path(out, 0))
     rounds: list = []
     round_args = replace(args, steps=args.guided_steps or args.steps)
     for k in range(1, args.guided_rounds + 1):
@@ -205,6 +215,8 @@ def train(args: TrainArgs, command: str) -> Path:
                                  tasks=tasks, workers=args.workers, progress=args.progress, guide=guide))
         kept = rounds[-args.guided_keep:]
         info = {"guided_round": k, "guide": guide.tag, "datasets": [d.dataset_id for d in kept]}
+        if args.guided_from:
+            info["guided_from"] = args.guided_from
         checkpoint = fit(round_args, command, suite, tasks, encoder, concat_demos(kept),
                          out if k == args.guided_rounds else round_path(out, k), info)
     return checkpoint

@@ -345,3 +345,30 @@ def test_guided_iterations_reach_the_planner_and_name_the_data(cache, short_expe
     one = guide_from_checkpoint(r0, suite, tasks, load_encoder())
     assert one.tag != tag and one.iterations == 1  # other labels, so another dataset name
     assert run(train_main, ["--suite", "cheetah-dir", "--guided-rounds", "1", "--guided-iterations", "0"]) != 0
+
+
+def test_guided_from_continues_from_a_checkpoint_without_round_zero(cache, short_expert, tmp_path, capsys):
+    from tenet.checkpoint import load_checkpoint
+    from tenet.guided import guide_from_checkpoint
+    from tenet.text import load_encoder
+    from tenet.train import main as train_main
+
+    common = ["--suite", "cheetah-dir", "--episodes", "1", "--steps", "3", "--eval-every", "0", "--batch-per-task", "4",
+              "--workers", "1", "--no-progress"]
+    start = tmp_path / "start.safetensors"
+    assert run(train_main, common + ["--out", str(start)]) == 0
+    plain = {p.name for p in (cache / "demos").iterdir()}
+    out = tmp_path / "more.safetensors"
+    assert run(train_main, common + ["--guided-from", str(start), "--guided-rounds", "1", "--guided-episodes", "1",
+                                     "--out", str(out)]) == 0
+    final = load_checkpoint(out)
+    assert not (tmp_path / "more.round0.safetensors").exists()  # no plain fit: the start checkpoint steers round 1
+    suite = get_suite("cheetah-dir")
+    assert final.metrics["guide"] == guide_from_checkpoint(start, suite, list(suite.train_tasks), load_encoder()).tag
+    assert final.metrics["guided_from"] == str(start) and final.metrics["guided_round"] == 1
+    assert {p.name for p in (cache / "demos").iterdir()} - plain == {f"cheetah-dir-e1-dart0p20-s1-g{final.metrics['guide']}-v0"}
+    capsys.readouterr()
+    assert run(train_main, common + ["--guided-from", str(start)]) != 0  # no guided rounds to steer
+    assert run(train_main, common + ["--guided-from", str(tmp_path / "missing.safetensors"), "--guided-rounds", "1"]) != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "--guided-from needs --guided-rounds" in err[0] and "missing.safetensors" in err[1]
