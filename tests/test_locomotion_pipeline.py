@@ -366,9 +366,11 @@ def test_guided_from_continues_from_a_checkpoint_without_round_zero(cache, short
     suite = get_suite("cheetah-dir")
     assert final.metrics["guide"] == guide_from_checkpoint(start, suite, list(suite.train_tasks), load_encoder()).tag
     assert final.metrics["guided_from"] == str(start) and final.metrics["guided_round"] == 1
-    assert {p.name for p in (cache / "demos").iterdir()} - plain == {f"cheetah-dir-e1-dart0p20-s1-g{final.metrics['guide']}-v0"}
+    new = {p.name for p in (cache / "demos").iterdir()} - plain
+    assert new == {f"cheetah-dir-e1-dart0p20-s1-g{final.metrics['guide']}-v0"}  # only the guided round's data
     capsys.readouterr()
     assert run(train_main, common + ["--guided-from", str(start)]) != 0  # no guided rounds to steer
-    assert run(train_main, common + ["--guided-from", str(tmp_path / "missing.safetensors"), "--guided-rounds", "1"]) != 0
+    missing = str(tmp_path / "missing.safetensors")
+    assert run(train_main, common + ["--guided-from", missing, "--guided-rounds", "1"]) != 0
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and "--guided-from needs --guided-rounds" in err[0] and "missing.safetensors" in err[1]
