@@ -314,15 +314,14 @@ def collect(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: i
     if missing:
         _collect_shards(s.name, missing, episodes_per_task, float(dart_sigma), int(seed), shards,
                         workers, progress, total_tasks=len(chosen),
-                        priors=None if guide is None else guide.priors,
-                        prior_iterations=1 if guide is None else guide.iterations)
+                        guide=guide)
     _assemble(minari, s, did, chosen, shards, episodes_per_task, dart_sigma, seed, tag)
     return did
 
 
 def _collect_shards(suite_name: str, tasks: list[str], episodes: int, sigma: float, seed: int,
                     shards: Path, workers: int, progress: bool, total_tasks: int,
-                    priors: dict[str, Any] | None = None, prior_iterations: int = 1) -> None:
+                    guide: Guide | None = None) -> None:
     from tqdm import tqdm
 
     from tenet.suites import get_suite
@@ -343,8 +342,8 @@ def _collect_shards(suite_name: str, tasks: list[str], episodes: int, sigma: flo
         else:
             bar.set_postfix_str(f"{res['task']} {value:.2f}, mean {mean:.3f}")
 
-    jobs = [(suite_name, t, episodes, sigma, seed, str(shards / f"{t}.npz"), None if priors is None else priors[t],
-             prior_iterations) for t in tasks]
+    jobs = [(suite_name, t, episodes, sigma, seed, str(shards / f"{t}.npz"),
+             None if guide is None else guide.priors[t], 1 if guide is None else guide.iterations) for t in tasks]
     try:
         if workers <= 1 or len(jobs) == 1:
             for job in jobs:

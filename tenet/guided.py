@@ -25,8 +25,6 @@ def guide_from_checkpoint(checkpoint: str | Path, suite, tasks: list[str], encod
                           iterations: int = 1) -> Guide:
     """Each task's policy for its first training (L0) description, as a float64 numpy prior;
     the expert runs `iterations` planner iterations per step on top of it."""
-    if iterations < 1:
-        raise TenetError(f"guided planner iterations must be >= 1 (got {iterations})")
     from tenet.codegen.instantiate import instantiate, load
     from tenet.policy import reference_act
 
