@@ -92,6 +92,9 @@ class TrainArgs:
     guided_iterations: int = 1
     """planner iterations per guided step on top of the policy's rollout: a larger improvement per
     round at proportional collection cost (the guided datasets' names record it when not 1)"""
+    rotate: bool = False
+    """Ant-Dir: fit every task on all training states rotated about the vertical into its heading
+    (the ant's dynamics and reward are yaw-invariant; tenet/symmetry.py): tasks x the data"""
     threads: int = 1
     """torch threads (one is fastest for these sizes on 2 cores)"""
     workers: int = 2
@@ -173,6 +176,8 @@ def train(args: TrainArgs, command: str) -> Path:
                          "--guided-iterations positive")
     if args.guided_rounds and suite.expert_name != "mppi":
         raise TenetError(f"--guided-rounds needs a planning expert (locomotion suites), not {suite.name}")
+    if args.rotate and not suite.yaw_symmetric:
+        raise TenetError(f"--rotate needs a suite whose task is a heading on a flat floor (ant-dir), not {suite.name}")
     if args.head_dtype not in HEAD_DTYPES:
         raise TenetError(f"--head-dtype must be one of {', '.join(HEAD_DTYPES)} (got {args.head_dtype!r})")
     limit_threads(args.threads)
@@ -238,6 +243,11 @@ def fit(args: TrainArgs, command: str, suite, tasks: list[str], encoder, demos, 
 
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
+    source_states = len(demos)
+    if args.rotate:
+        from tenet.symmetry import augment_by_rotation
+
+        demos = augment_by_rotation(demos, suite, tasks)
     rows_of_task = [np.flatnonzero(demos.task_index == demos.task_names.index(t)) for t in tasks]
     empty = [t for t, rows in zip(tasks, rows_of_task) if len(rows) == 0]
     if empty:
@@ -318,7 +328,7 @@ def fit(args: TrainArgs, command: str, suite, tasks: list[str], encoder, demos, 
     metrics = {"train_seconds": round(train_seconds, 1), "final_nll": history[-1]["loss/nll"],
                "final_mse": history[-1]["loss/mse"], "history": history,
                "expert_success": demos.success_rate, "expert_return": demos.mean_return,
-               "demo_states": int(len(demos.obs))}
+               "demo_states": int(len(demos.obs)), "source_states": int(source_states)}
     if round_info:
         metrics.update(round_info)
     save_checkpoint(

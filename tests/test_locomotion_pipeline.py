@@ -374,3 +374,23 @@ def test_guided_from_continues_from_a_checkpoint_without_round_zero(cache, short
     assert run(train_main, common + ["--guided-from", missing, "--guided-rounds", "1"]) != 0
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and "--guided-from needs --guided-rounds" in err[0] and "missing.safetensors" in err[1]
+
+
+def test_rotate_fits_every_heading_on_all_states_and_only_where_the_symmetry_holds(cache, short_expert, tmp_path,
+                                                                                    capsys):
+    from tenet.checkpoint import load_checkpoint
+    from tenet.train import main as train_main
+
+    out = tmp_path / "ant.safetensors"
+    tasks = "dir-000.0deg,dir-036.0deg,dir-072.0deg"
+    assert run(train_main, ["--suite", "ant-dir", "--tasks", tasks, "--episodes", "1", "--steps", "3", "--rotate",
+                            "--eval-every", "0", "--batch-per-task", "4", "--workers", "1", "--no-progress",
+                            "--out", str(out)]) == 0
+    metrics = load_checkpoint(out).metrics
+    assert metrics["demo_states"] == 3 * metrics["source_states"] and metrics["source_states"] > 0
+    assert load_checkpoint(out).config["train_args"]["rotate"] is True
+    capsys.readouterr()
+    assert run(train_main, ["--suite", "cheetah-dir", "--rotate", "--out", str(tmp_path / "cd.safetensors")]) != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--rotate needs a suite whose task is a heading" in err[0]
+    assert not (tmp_path / "cd.safetensors").exists()

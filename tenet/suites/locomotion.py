@@ -635,6 +635,7 @@ class AntDirSuite(LocomotionSuite):
     act_dim = ANT_ACT_DIM
     env_class = AntDirEnv
     descriptions_file = "ant-dir.json"
+    yaw_symmetric = True
 
     def __init__(self):
         names = [self.task_name(d) for d in ANT_DIRECTIONS_DEG]
