@@ -141,7 +141,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="torch, or c: the exported C policy drives the env and torch is compared each step")
     p.add_argument("--precision", choices=("f32", "int8"), default="f32",
                    help="arithmetic of the C policy with --backend c (default: f32)")
-    p.add_argument("--seed", type=int, default=0, help="evaluation seed (default: 0)")
+    p.add_argument("--seed", type=int, default=0, help="evaluation seed (default: 0); the locomotion suites start "
+                   "from fixed test states and their policies are deterministic, so there it changes nothing")
     p.add_argument("--json", default=None, help="write results as JSON to this path")
     p.add_argument("--plot", default=None,
                    help="cheetah-vel: draw achieved vs instructed velocity (held-out targets and the "
