@@ -5,9 +5,10 @@ vertical.  Rotating a state by psi (torso quaternion, world-frame linear velocit
 and the body-frame angular velocity are unchanged) and keeping the action gives a state-action pair
 that is as good for heading theta + psi as the original was for theta: the simulated states agree
 to 1e-12 over 20 steps and so do the forward, control and survive rewards; only the tiny contact
-cost, which clips world-frame force components, shifts (by ~5e-4 per step; tests/test_symmetry.py).  So a dataset of E episodes per heading over
-K headings becomes E * K episodes per heading, without a single extra planner call: the lever that
-lifted Cheetah-Dir (more data per task and round) at no collection cost.
+cost, which clips world-frame force components, shifts (by ~5e-4 per step; tests/test_symmetry.py).
+So E episodes per heading over K headings become E * K per heading, without an extra planner call.
+Measured (Dec 2026, README): plain cloning of 5 MPPI episodes per direction 142 held out with it,
+51 without; through policy-guided rounds it gained nothing (the refits still cover too few states).
 """
 
 from __future__ import annotations
@@ -37,11 +38,16 @@ def rotate_ant_observations(obs: np.ndarray, radians: np.ndarray | float) -> np.
     return out.astype(obs.dtype, copy=False)
 
 
+def check_yaw_symmetric(suite) -> None:
+    """Refuse suites whose tasks are not headings on a flat floor (before any data is collected)."""
+    if not getattr(suite, "yaw_symmetric", False):
+        raise TenetError(f"--rotate needs a suite whose task is a heading on a flat floor (ant-dir), not {suite.name}")
+
+
 def augment_by_rotation(demos: Demos, suite, tasks: list[str]) -> Demos:
     """Every state of `tasks` rotated into each task's heading: len(tasks) times the states, each
     labelled with its own expert action.  Episode ids stay those of the source episode."""
-    if not getattr(suite, "yaw_symmetric", False):
-        raise TenetError(f"--rotate needs a suite whose task is a heading on a flat floor (ant-dir), not {suite.name}")
+    check_yaw_symmetric(suite)
     heading = {demos.task_names.index(t): np.radians(suite.goal(t)) for t in tasks}
     keep = np.isin(demos.task_index, list(heading))
     obs, label, action = demos.obs[keep], demos.label[keep], demos.action[keep]

@@ -176,8 +176,10 @@ def train(args: TrainArgs, command: str) -> Path:
                          "--guided-iterations positive")
     if args.guided_rounds and suite.expert_name != "mppi":
         raise TenetError(f"--guided-rounds needs a planning expert (locomotion suites), not {suite.name}")
-    if args.rotate and not suite.yaw_symmetric:
-        raise TenetError(f"--rotate needs a suite whose task is a heading on a flat floor (ant-dir), not {suite.name}")
+    if args.rotate:
+        from tenet.symmetry import check_yaw_symmetric
+
+        check_yaw_symmetric(suite)
     if args.head_dtype not in HEAD_DTYPES:
         raise TenetError(f"--head-dtype must be one of {', '.join(HEAD_DTYPES)} (got {args.head_dtype!r})")
     limit_threads(args.threads)

@@ -48,7 +48,8 @@ def test_rotation_turns_the_velocity_and_composes():
     obs[0, 1:5] = [1.0, 0.0, 0.0, 0.0]
     obs[0, 13:15] = [2.0, 0.0]
     quarter = rotate_ant_observations(obs, math.pi / 2)[0]
-    assert np.allclose(quarter[13:15], [0.0, 2.0]) and np.allclose(quarter[1:5], [math.cos(math.pi / 4), 0, 0, math.sin(math.pi / 4)])
+    assert np.allclose(quarter[13:15], [0.0, 2.0])
+    assert np.allclose(quarter[1:5], [math.cos(math.pi / 4), 0, 0, math.sin(math.pi / 4)])
     twice = rotate_ant_observations(rotate_ant_observations(obs, 0.3), 0.4)
     assert np.allclose(twice, rotate_ant_observations(obs, 0.7))
     untouched = [0] + list(range(5, 13)) + list(range(15, 27))
@@ -81,8 +82,8 @@ def test_every_state_appears_in_every_heading_with_its_own_label():
     assert np.allclose(aug.obs[own][4:8], demos.obs[4:8], atol=1e-6)
     assert np.allclose(aug.obs[own][:4], rotate_ant_observations(demos.obs[:4], math.radians(93.6)), atol=1e-6)
     # speed in the plane is kept
-    assert np.allclose(np.linalg.norm(aug.obs[:, 13:15], axis=1), np.tile(np.linalg.norm(demos.obs[:, 13:15], axis=1), 3),
-                       atol=1e-5)
+    speed = np.linalg.norm(demos.obs[:, 13:15], axis=1)
+    assert np.allclose(np.linalg.norm(aug.obs[:, 13:15], axis=1), np.tile(speed, 3), atol=1e-5)
 
 
 def test_states_of_tasks_outside_the_fit_are_left_out():

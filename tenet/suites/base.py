@@ -66,10 +66,10 @@ class Suite:
     datasets keep successful episodes) or "return" (locomotion: no success signal, so datasets keep
     every episode and evaluation reports returns)."""
     tracks_velocity: bool = False
+    """Cheetah-Vel: evaluation also reports the achieved forward velocity against the instructed one."""
     yaw_symmetric: bool = False
     """Ant-Dir: each task is a heading on a flat floor, so a state rotated about the vertical is as
     good for the rotated heading (tenet-train --rotate, tenet/symmetry.py)."""
-    """Cheetah-Vel: evaluation also reports the achieved forward velocity against the instructed one."""
     expert_name: str = "metaworld-scripted"
     """Recorded as the Minari dataset's algorithm name."""
     default_episodes: int = 40
