@@ -8,7 +8,7 @@ to 1e-12 over 20 steps and so do the forward, control and survive rewards; only 
 cost, which clips world-frame force components, shifts (by ~5e-4 per step; tests/test_symmetry.py).
 So E episodes per heading over K headings become E * K per heading, without an extra planner call.
 Measured (Dec 2026, README): plain cloning of 5 MPPI episodes per direction 142 held out with it,
-51 without; through policy-guided rounds it gained nothing (the refits still cover too few states).
+51 without; through policy-guided rounds it gained nothing (its refits still fail on new episodes).
 """
 
 from __future__ import annotations
