@@ -17,10 +17,7 @@ import numpy as np
 
 from tenet.data import Demos
 from tenet.errors import TenetError
-
-# AntDirEnv's observation (tenet/suites/locomotion.py): qpos[2:] then qvel.
-ANT_QUAT = slice(1, 5)  # torso orientation (w, x, y, z)
-ANT_LINEAR_VELOCITY_XY = slice(13, 15)  # world frame
+from tenet.suites.locomotion import ANT_OBS_LINEAR_VELOCITY_XY, ANT_OBS_QUAT
 
 
 def rotate_ant_observations(obs: np.ndarray, radians: np.ndarray | float) -> np.ndarray:
@@ -29,18 +26,18 @@ def rotate_ant_observations(obs: np.ndarray, radians: np.ndarray | float) -> np.
     psi = np.broadcast_to(np.asarray(radians, np.float64), obs.shape[:1])
     out = obs.astype(np.float64, copy=True)
     c, s = np.cos(psi / 2.0), np.sin(psi / 2.0)
-    w, x, y, z = (obs[:, ANT_QUAT.start + i].astype(np.float64) for i in range(4))
+    w, x, y, z = (obs[:, ANT_OBS_QUAT.start + i].astype(np.float64) for i in range(4))
     # q' = (cos psi/2, 0, 0, sin psi/2) * q  (Hamilton product)
-    out[:, ANT_QUAT] = np.stack([c * w - s * z, c * x - s * y, c * y + s * x, c * z + s * w], axis=1)
-    vx, vy = (obs[:, ANT_LINEAR_VELOCITY_XY.start + i].astype(np.float64) for i in range(2))
-    out[:, ANT_LINEAR_VELOCITY_XY] = np.stack([np.cos(psi) * vx - np.sin(psi) * vy,
+    out[:, ANT_OBS_QUAT] = np.stack([c * w - s * z, c * x - s * y, c * y + s * x, c * z + s * w], axis=1)
+    vx, vy = (obs[:, ANT_OBS_LINEAR_VELOCITY_XY.start + i].astype(np.float64) for i in range(2))
+    out[:, ANT_OBS_LINEAR_VELOCITY_XY] = np.stack([np.cos(psi) * vx - np.sin(psi) * vy,
                                                np.sin(psi) * vx + np.cos(psi) * vy], axis=1)
     return out.astype(obs.dtype, copy=False)
 
 
 def check_yaw_symmetric(suite) -> None:
     """Refuse suites whose tasks are not headings on a flat floor (before any data is collected)."""
-    if not getattr(suite, "yaw_symmetric", False):
+    if not suite.yaw_symmetric:
         raise TenetError(f"--rotate needs a suite whose task is a heading on a flat floor (ant-dir), not {suite.name}")
 
 
@@ -63,6 +60,6 @@ def augment_by_rotation(demos: Demos, suite, tasks: list[str]) -> Demos:
         obs=np.concatenate(parts_obs), label=np.tile(label, (k, 1)), action=np.tile(action, (k, 1)),
         task_index=np.concatenate(parts_task), episode_index=np.tile(episodes, k),
         task_names=list(demos.task_names), success_rate=dict(demos.success_rate),
-        dataset_id=demos.dataset_id + "+rotated", variation=np.tile(variation, k) if len(variation) else variation,
+        dataset_id=demos.dataset_id + "+rotated", variation=np.tile(variation, k),
         mean_return=dict(demos.mean_return),
     )

@@ -66,6 +66,8 @@ _SPLIT_OFFSET = {"train": 0, "test": TEST_SEED_OFFSET}
 CHEETAH_OBS_DIM = 20
 CHEETAH_ACT_DIM = 6
 ANT_OBS_DIM = 27
+ANT_OBS_QUAT = slice(1, 5)  # qpos[3:7] inside the observation (qpos[2:], qvel): torso (w, x, y, z)
+ANT_OBS_LINEAR_VELOCITY_XY = slice(13, 15)  # qvel[0:2], world frame
 ANT_ACT_DIM = 8
 
 CTRL_WEIGHT_CHEETAH = 0.05  # Prompt-DT: 0.5 * 1e-1
