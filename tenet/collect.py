@@ -2,6 +2,7 @@
 
     tenet-collect --suite mt10 --episodes 40 --dart 0.0 --seed 0 --workers 2 [--tasks a,b]
     tenet-collect --suite cheetah-vel            # the suite's defaults: 20 episodes, DART 0.2
+    tenet-collect --suite ant-dir --expert ppo   # the heading-frame PPO expert instead of MPPI
 
 Episodes and DART noise default to the suite's (Meta-World 40 / 0.0, locomotion 20 / 0.2). The
 summary reports expert success per task, or mean return per task for return-only suites.
@@ -33,6 +34,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=2, help="processes, one task per job (default 2)")
     p.add_argument("--tasks", default=None,
                    help="comma-separated task subset (default: the suite's training tasks)")
+    p.add_argument("--expert", default="",
+                   help="demonstrator: the suite's own by default (Meta-World scripted, locomotion MPPI); "
+                        "ant-dir also takes 'ppo' (the shipped PPO expert) or a PPO expert file")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -52,7 +56,7 @@ def _main(argv: list[str] | None) -> int:
     dart = suite.default_dart if args.dart is None else args.dart
     t0 = time.perf_counter()
     did = collect(suite, episodes, dart, args.seed, tasks, workers=args.workers,
-                  progress=not args.no_progress)
+                  progress=not args.no_progress, expert=args.expert)
     seconds = time.perf_counter() - t0
     demos = read_dataset(did, suite, only_success=False)
     if suite.metric == "return":

@@ -103,14 +103,17 @@ def _resolve_tasks(suite, tasks: list[str] | None) -> list[str]:
 
 def dataset_name(suite_name: str, episodes_per_task: int, dart_sigma: float, seed: int,
                  tasks: list[str] | None = None, default_tasks: list[str] | None = None,
-                 guide_tag: str = "") -> str:
-    """e.g. "mt10-e40-dart0p00-s0"; a policy-guided collection adds "-g<guide tag>", a task
-    subset "-t<crc32 of the sorted names>".
+                 guide_tag: str = "", expert_tag: str = "") -> str:
+    """e.g. "mt10-e40-dart0p00-s0"; an expert other than the suite's default adds "-x<expert tag>"
+    (Ant-Dir's PPO expert: "ppo" + its file's hash), a policy-guided collection "-g<guide tag>", a
+    task subset "-t<crc32 of the sorted names>".
 
     Minari ids allow only [-_A-Za-z0-9] in the name, so the decimal point of sigma becomes "p".
     """
     sigma = f"{float(dart_sigma):.2f}".replace(".", "p").replace("-", "m")
     name = f"{suite_name}-e{int(episodes_per_task)}-dart{sigma}-s{int(seed)}"
+    if expert_tag:
+        name += f"-x{expert_tag}"
     if guide_tag:
         name += f"-g{guide_tag}"
     if tasks is not None and default_tasks is not None and sorted(tasks) != sorted(default_tasks):
@@ -119,19 +122,20 @@ def dataset_name(suite_name: str, episodes_per_task: int, dart_sigma: float, see
 
 
 def dataset_id(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: int = 0,
-               tasks: list[str] | None = None, guide_tag: str = "") -> str:
+               tasks: list[str] | None = None, guide_tag: str = "", expert_tag: str = "") -> str:
     """The Minari id, e.g. "tenet/mt10-e40-dart0p00-s0-v1" (the suite's `dataset_version`)."""
     s = _suite(suite)
     chosen = _resolve_tasks(s, tasks)
-    name = dataset_name(s.name, episodes_per_task, dart_sigma, seed, chosen, list(s.train_tasks), guide_tag)
+    name = dataset_name(s.name, episodes_per_task, dart_sigma, seed, chosen, list(s.train_tasks), guide_tag,
+                        expert_tag)
     return f"{NAMESPACE}/{name}-v{s.dataset_version}"
 
 
 def shard_dir(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: int = 0,
-              guide_tag: str = "") -> Path:
+              guide_tag: str = "", expert_tag: str = "") -> Path:
     """Where a task's shard lives: shared by every task subset of the same collection settings."""
     s = _suite(suite)
-    name = dataset_name(s.name, episodes_per_task, dart_sigma, seed, guide_tag=guide_tag)
+    name = dataset_name(s.name, episodes_per_task, dart_sigma, seed, guide_tag=guide_tag, expert_tag=expert_tag)
     return cache_dir() / "demos" / f"{name}-v{s.dataset_version}"
 
 
@@ -211,14 +215,20 @@ def _write_npz_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
 
 def collect_task(suite_name: str, task: str, episodes: int, dart_sigma: float, seed: int,
                  shard: str | Path | None = None, prior=None, prior_iterations: int = 1,
-                 on_episode=None) -> dict[str, Any]:
+                 expert_choice: str = "", on_episode=None) -> dict[str, Any]:
     """Collect one task's episodes (in a worker or inline); writes `shard` if given; `prior`
     (obs -> action, picklable) guides the expert (locomotion's policy-guided MPPI) with
-    `prior_iterations` planner iterations per step."""
+    `prior_iterations` planner iterations per step; `expert_choice` names an expert other than the
+    suite's default (Ant-Dir: "ppo" or a PPO expert file)."""
     from tenet.suites import get_suite
 
     suite = get_suite(suite_name)
-    expert = suite.expert(task) if prior is None else suite.expert(task, prior=prior, prior_iterations=prior_iterations)
+    if expert_choice:
+        expert = suite.expert(task, expert=expert_choice)
+    elif prior is None:
+        expert = suite.expert(task)
+    else:
+        expert = suite.expert(task, prior=prior, prior_iterations=prior_iterations)
     rng = task_rng(seed, task)
     n_var = suite.n_variations(task, "train")
     env = suite.make_env(task, "train", 0)
@@ -296,32 +306,36 @@ class Guide:
 
 def collect(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: int = 0,
             tasks: list[str] | None = None, workers: int = 1, progress: bool = True,
-            guide: Guide | None = None) -> str:
-    """Make sure the dataset exists (collect missing shards, assemble); return its Minari id."""
+            guide: Guide | None = None, expert: str = "") -> str:
+    """Make sure the dataset exists (collect missing shards, assemble); return its Minari id.
+    `expert`: "" for the suite's default expert, else one the suite offers (`Suite.expert_tag`)."""
     s = _suite(suite)
     _check_args(episodes_per_task, dart_sigma)
     chosen = _resolve_tasks(s, tasks)
     tag = guide.tag if guide is not None else ""
+    expert_tag = s.expert_tag(expert)
+    if expert_tag and guide is not None:
+        raise TenetError(f"policy-guided collection steers the {s.expert_name} expert, not {expert!r}")
     unguided = [] if guide is None else [t for t in chosen if t not in guide.priors]
     if unguided:
         raise TenetError(f"the guide has no policy for {', '.join(unguided)}")
-    did = dataset_id(s, episodes_per_task, dart_sigma, seed, chosen, tag)
+    did = dataset_id(s, episodes_per_task, dart_sigma, seed, chosen, tag, expert_tag)
     minari = _use_local_minari()
     if _dataset_path(did).exists():
         return did
-    shards = shard_dir(s, episodes_per_task, dart_sigma, seed, tag)  # versioned, like the dataset
+    shards = shard_dir(s, episodes_per_task, dart_sigma, seed, tag, expert_tag)  # versioned, like the dataset
     missing = [t for t in chosen if not (shards / f"{t}.npz").exists()]
     if missing:
         _collect_shards(s.name, missing, episodes_per_task, float(dart_sigma), int(seed), shards,
                         workers, progress, total_tasks=len(chosen),
-                        guide=guide)
-    _assemble(minari, s, did, chosen, shards, episodes_per_task, dart_sigma, seed, tag)
+                        guide=guide, expert=expert if expert_tag else "")
+    _assemble(minari, s, did, chosen, shards, episodes_per_task, dart_sigma, seed, tag, expert_tag)
     return did
 
 
 def _collect_shards(suite_name: str, tasks: list[str], episodes: int, sigma: float, seed: int,
                     shards: Path, workers: int, progress: bool, total_tasks: int,
-                    guide: Guide | None = None) -> None:
+                    guide: Guide | None = None, expert: str = "") -> None:
     from tqdm import tqdm
 
     from tenet.suites import get_suite
@@ -343,7 +357,8 @@ def _collect_shards(suite_name: str, tasks: list[str], episodes: int, sigma: flo
             bar.set_postfix_str(f"{res['task']} {value:.2f}, mean {mean:.3f}")
 
     jobs = [(suite_name, t, episodes, sigma, seed, str(shards / f"{t}.npz"),
-             None if guide is None else guide.priors[t], 1 if guide is None else guide.iterations) for t in tasks]
+             None if guide is None else guide.priors[t], 1 if guide is None else guide.iterations, expert)
+            for t in tasks]
     try:
         if workers <= 1 or len(jobs) == 1:
             for job in jobs:
@@ -408,7 +423,7 @@ def _dataset_path(did: str) -> Path:
 
 
 def _assemble(minari, suite, did: str, tasks: list[str], shards: Path, episodes: int,
-              sigma: float, seed: int, guide_tag: str = "") -> None:
+              sigma: float, seed: int, guide_tag: str = "", expert_tag: str = "") -> None:
     """Write the Minari dataset into a temporary root, then move it in place in one rename."""
     from minari.data_collector import EpisodeBuffer
 
@@ -438,7 +453,7 @@ def _assemble(minari, suite, did: str, tasks: list[str], shards: Path, episodes:
         os.environ["MINARI_DATASETS_PATH"] = str(tmp_root)
         with warnings.catch_warnings():  # minari nags about unset author e-mail, env spec, ...
             warnings.simplefilter("ignore", UserWarning)
-            _create(minari, did, buffers, suite, tasks, episodes, sigma, seed, guide_tag)
+            _create(minari, did, buffers, suite, tasks, episodes, sigma, seed, guide_tag, expert_tag)
         final.parent.mkdir(parents=True, exist_ok=True)
         if not final.exists():
             os.replace(tmp_root / did, final)
@@ -455,7 +470,7 @@ def _assemble(minari, suite, did: str, tasks: list[str], shards: Path, episodes:
             pass  # created concurrently
 
 
-def _create(minari, did, buffers, suite, tasks, episodes, sigma, seed, guide_tag="") -> None:
+def _create(minari, did, buffers, suite, tasks, episodes, sigma, seed, guide_tag="", expert_tag="") -> None:
     import gymnasium as gym
 
     minari.create_dataset_from_buffers(
@@ -463,12 +478,13 @@ def _create(minari, did, buffers, suite, tasks, episodes, sigma, seed, guide_tag
         buffer=buffers,
         observation_space=gym.spaces.Box(-np.inf, np.inf, (suite.obs_dim,), np.float64),
         action_space=gym.spaces.Box(-1.0, 1.0, (suite.act_dim,), np.float32),
-        algorithm_name=suite.expert_name + (f"+guide{guide_tag}" if guide_tag else "")
+        algorithm_name=(expert_tag or suite.expert_name) + (f"+guide{guide_tag}" if guide_tag else "")
         + (f"+dart{sigma:g}" if sigma > 0 else ""),
         author="tenet",
         description=json.dumps({
             "suite": suite.name, "tasks": tasks, "task_names": suite.task_names,
             "episodes_per_task": episodes, "dart_sigma": sigma, "seed": seed, "guide": guide_tag,
+            "expert": expert_tag or suite.expert_name,
             "split": "train", "variation": "episode k uses train variation k mod n_variations",
         }),
     )
@@ -476,11 +492,11 @@ def _create(minari, did, buffers, suite, tasks, episodes, sigma, seed, guide_tag
 
 def load_demos(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: int = 0,
                tasks: list[str] | None = None, workers: int = 1, progress: bool = True,
-               only_success: bool | None = None, guide: Guide | None = None) -> Demos:
+               only_success: bool | None = None, guide: Guide | None = None, expert: str = "") -> Demos:
     """Collect if missing (cached, resumable), then load; `only_success=None`: the suite decides
     (successful episodes only for success suites, every episode for return-only suites)."""
     s = _suite(suite)
-    did = collect(s, episodes_per_task, dart_sigma, seed, tasks, workers, progress, guide)
+    did = collect(s, episodes_per_task, dart_sigma, seed, tasks, workers, progress, guide, expert)
     return read_dataset(did, s, only_success=only_success)
 
 

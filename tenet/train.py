@@ -49,6 +49,9 @@ class TrainArgs:
     """expert demonstrations per task (default: the suite's; Meta-World keeps the successful ones)"""
     dart: float | None = None
     """DART noise std on executed actions during collection, labels stay clean (default: the suite's)"""
+    expert: str = ""
+    """demonstrator: '' = the suite's own (Meta-World scripted, locomotion MPPI); ant-dir also takes
+    'ppo' (the shipped heading-frame PPO expert, tenet/experts/ppo.py) or a PPO expert file"""
     data_seed: int = 0
     """seed of the demo collection (kept apart from the training seed so seeds share data)"""
     tasks_per_step: int = 10
@@ -176,6 +179,7 @@ def train(args: TrainArgs, command: str) -> Path:
                          "--guided-iterations positive")
     if args.guided_rounds and suite.expert_name != "mppi":
         raise TenetError(f"--guided-rounds needs a planning expert (locomotion suites), not {suite.name}")
+    suite.expert_tag(args.expert)  # an expert the suite does not offer fails before any collection
     if args.rotate:
         from tenet.symmetry import check_yaw_symmetric
 
@@ -205,7 +209,7 @@ def train(args: TrainArgs, command: str) -> Path:
         checkpoint = resolve_checkpoint(args.guided_from)
     else:
         demos = load_demos(suite, episodes, dart_sigma=dart, seed=args.data_seed, tasks=tasks,
-                           workers=args.workers, progress=args.progress)
+                           workers=args.workers, progress=args.progress, expert=args.expert)
         if not args.guided_rounds:
             return fit(args, command, suite, tasks, encoder, demos, out)
         checkpoint = fit(args, command, suite, tasks, encoder, demos, round_path(out, 0))

@@ -184,6 +184,15 @@ def shipped_expert_path(suite_name: str) -> Path:
     return Path(str(resources.files("tenet.pretrained") / f"{suite_name}-expert.safetensors"))
 
 
+def resolve_ppo_expert(suite_name: str, choice: str) -> Path:
+    """--expert "ppo" -> the shipped expert file; anything else is a path to an expert file."""
+    path = shipped_expert_path(suite_name) if choice == "ppo" else Path(choice)
+    if not path.is_file():
+        what = f"the shipped PPO expert for {suite_name}" if choice == "ppo" else f"expert {choice!r}"
+        raise TenetError(f"{what} is not a file ({path}); use mppi, ppo or a PPO expert .safetensors file")
+    return path
+
+
 # -- training ----------------------------------------------------------------------------------------
 
 class HeadingFrameEnvs:

@@ -131,6 +131,13 @@ class Suite:
     def expert(self, task: str) -> Expert:
         raise NotImplementedError
 
+    def expert_tag(self, expert: str) -> str:
+        """The dataset-name tag of a chosen expert: "" for the default one ("" or `expert_name`);
+        a TenetError for an expert this suite does not offer."""
+        if expert in ("", self.expert_name):
+            return ""
+        raise TenetError(f"suite {self.name} has only the {self.expert_name} expert (got --expert {expert!r})")
+
     # -- helpers ----------------------------------------------------------------------------
     def describe(self) -> dict[str, Any]:
         """A small JSON-able summary (for logs, checkpoints and `--help`-style listings)."""

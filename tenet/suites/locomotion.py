@@ -566,12 +566,31 @@ class LocomotionSuite(Suite):
     def placeholders(self, goal: float) -> dict[str, str]:
         raise NotImplementedError
 
-    def expert(self, task: str, prior=None, prior_iterations: int = 1):
+    def expert_tag(self, expert: str) -> str:
+        """"" for MPPI; for "ppo" or a PPO expert file (yaw-symmetric suites only) "ppo" + the
+        first 10 hex digits of the file's sha256, so a retrained expert never reuses cached data."""
+        if expert in ("", self.expert_name):
+            return ""
+        if not self.yaw_symmetric:
+            raise TenetError(f"suite {self.name} has only the {self.expert_name} expert (the PPO expert "
+                             f"serves heading tasks: ant-dir; got --expert {expert!r})")
+        from tenet.experts.ppo import load_expert, resolve_ppo_expert
+
+        return "ppo" + load_expert(resolve_ppo_expert(self.name, expert)).sha256[:10]
+
+    def expert(self, task: str, prior=None, prior_iterations: int = 1, expert: str = ""):
         """The suite's MPPI expert; `prior` (obs -> action) makes it policy-guided (experts/mppi.py),
-        with `prior_iterations` planner iterations per step."""
+        with `prior_iterations` planner iterations per step.  `expert` "ppo" (or a PPO expert file):
+        the heading-frame PPO expert instead (yaw-symmetric suites, experts/ppo.py)."""
         from tenet.experts.mppi import MPPIExpert
 
         self.check_task(task)
+        if self.expert_tag(expert):
+            from tenet.experts.ppo import PPOExpert, load_expert, resolve_ppo_expert
+
+            if prior is not None:
+                raise TenetError(f"policy-guided collection steers the MPPI expert, not {expert!r}")
+            return PPOExpert(load_expert(resolve_ppo_expert(self.name, expert)), self.goal(task))
         if prior is None:
             return MPPIExpert.for_suite(self.name)
         return MPPIExpert.for_suite(self.name, prior=prior, prior_iterations=prior_iterations)

@@ -1,0 +1,152 @@
+"""The heading-frame PPO expert (Ant-Dir): its file format, its symmetry, its trainer's entry point,
+collection with it, and the shipped expert's quality.
+
+Training runs a few hundred steps (the point is the entry point and the file, not the return); the
+shipped expert is checked on one real 200-step episode.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tenet import data
+from tenet.errors import TenetError
+from tenet.experts.ppo import (PPOConfig, PPOExpert, load_expert, resolve_ppo_expert, save_expert,
+                               shipped_expert_path, train_ppo)
+from tenet.suites import get_suite
+from tenet.symmetry import rotate_ant_observations
+
+
+def random_expert(path, seed: int = 0, hidden: int = 16):
+    rng = np.random.default_rng(seed)
+    shapes = [(hidden, 27), (hidden,), (hidden, hidden), (hidden,), (8, hidden), (8,)]
+    weights = [rng.normal(0.0, 0.5, s) for s in shapes]
+    save_expert(path, weights, rng.normal(0.0, 0.1, 27), rng.uniform(0.5, 2.0, 27), {"suite": "ant-dir"})
+    return path
+
+
+def ant_states(n: int, seed: int = 0) -> np.ndarray:
+    """Real ant observations after a random walk-off (not just the upright start)."""
+    env = get_suite("ant-dir").make_env("dir-000.0deg", "train", 0)
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset()
+    out = []
+    for _ in range(n):
+        obs, _, term, trunc, _ = env.step(rng.uniform(-1, 1, 8).astype(np.float32))
+        out.append(obs)
+        if term or trunc:
+            obs, _ = env.reset()
+    return np.asarray(out)
+
+
+def test_expert_file_round_trips_and_is_heading_equivariant(tmp_path):
+    policy = load_expert(random_expert(tmp_path / "e.safetensors"))
+    assert policy.weights[0].shape == (16, 27) and len(policy.sha256) == 64
+    obs = ant_states(30)
+    east = PPOExpert(policy, 0.0)
+    base = np.stack([east.act(o) for o in obs])
+    assert base.shape == (30, 8) and np.all(np.abs(base) <= 1.0) and base.std() > 0.05
+    for deg in (37.0, 190.0, 301.5):
+        turned = PPOExpert(policy, deg)
+        rotated = rotate_ant_observations(obs, math.radians(deg))
+        np.testing.assert_allclose(np.stack([turned.act(o) for o in rotated]), base, atol=1e-5)
+    # ... and a heading is not ignored: the same state asks for different actions per heading
+    assert np.abs(PPOExpert(policy, 90.0).act(obs[5]) - base[5]).max() > 1e-3
+
+
+def test_load_expert_refuses_what_is_not_an_expert(tmp_path, random_ckpt):
+    with pytest.raises(TenetError, match="does not exist"):
+        load_expert(tmp_path / "missing.safetensors")
+    junk = tmp_path / "junk.safetensors"
+    junk.write_bytes(b"\x00" * 64)
+    with pytest.raises(TenetError, match="not a TeNet PPO expert"):
+        load_expert(junk)
+    with pytest.raises(TenetError, match="not a TeNet PPO expert"):
+        load_expert(random_ckpt)  # a TeNet checkpoint is safetensors too, but not an expert
+    with pytest.raises(TenetError, match="not a file"):
+        resolve_ppo_expert("ant-dir", str(tmp_path / "nope.safetensors"))
+
+
+def test_train_ppo_returns_the_expert_layout_and_refuses_other_suites():
+    """A tiny run: weights come back in the expert layout and the episodes are counted."""
+    suite = get_suite("ant-dir")
+    weights, obs_rms, summary = train_ppo(suite, PPOConfig(total_steps=256, envs=2, rollout_steps=64, epochs=1,
+                                                           minibatches=2, hidden=8), progress=False)
+    assert [w.shape for w in weights] == [(8, 27), (8,), (8, 8), (8,), (8, 8), (8,)]
+    assert summary["steps"] == 256 and obs_rms.mean.shape == (27,) and np.all(obs_rms.var > 0)
+    with pytest.raises(TenetError, match="heading"):
+        train_ppo(get_suite("cheetah-dir"), PPOConfig(total_steps=128, envs=1, rollout_steps=128), progress=False)
+
+
+def test_trainer_entry_point_writes_a_loadable_expert(tmp_path):
+    out = tmp_path / "expert.safetensors"
+    cmd = [sys.executable, "-m", "tenet.experts.ppo", "--steps", "256", "--envs", "2", "--rollout-steps", "64",
+           "--out", str(out), "--no-progress"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "wrote" in done.stdout and "held-out headings" in done.stdout
+    policy = load_expert(out)
+    assert policy.config["suite"] == "ant-dir" and policy.config["ppo"]["total_steps"] == 256
+    bad = subprocess.run([sys.executable, "-m", "tenet.experts.ppo", "--steps", "10", "--out", str(tmp_path / "x")],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr and not (tmp_path / "x").exists()
+
+
+def test_collection_with_a_ppo_expert_is_tagged_and_labelled_by_it(tmp_path, monkeypatch):
+    monkeypatch.setenv("TENET_CACHE", str(tmp_path / "cache"))
+    suite = get_suite("ant-dir")
+    monkeypatch.setattr(suite, "max_steps", 12)
+    first, second = random_expert(tmp_path / "a.safetensors", 0), random_expert(tmp_path / "b.safetensors", 1)
+    task = "dir-122.4deg" if "dir-122.4deg" in suite.train_tasks else suite.train_tasks[3]
+    did = data.collect(suite, 1, 0.0, 0, tasks=[task], progress=False, expert=str(first))
+    tag = "xppo" + load_expert(first).sha256[:10]
+    assert f"-{tag}-" in did
+    demos = data.read_dataset(did, suite)
+    expert = PPOExpert(load_expert(first), suite.goal(task))
+    np.testing.assert_allclose(demos.label, np.stack([expert.act(o) for o in demos.obs]), atol=1e-6)
+    minari = data._use_local_minari()
+    metadata = minari.load_dataset(did).storage.metadata
+    assert metadata["algorithm_name"] == tag[1:] and json.loads(metadata["description"])["expert"] == tag[1:]
+    assert data.collect(suite, 1, 0.0, 0, tasks=[task], progress=False, expert=str(second)) != did
+    assert "-x" not in data.dataset_id(suite, 1, 0.0, 0, [task])  # MPPI datasets keep their names
+
+
+def test_an_expert_the_suite_lacks_is_refused_up_front(tmp_path):
+    with pytest.raises(TenetError, match="only the mppi expert"):
+        get_suite("cheetah-dir").expert_tag("ppo")
+    with pytest.raises(TenetError, match="only the metaworld-scripted expert"):
+        get_suite("mt10").expert_tag("ppo")
+    assert get_suite("ant-dir").expert_tag("") == get_suite("ant-dir").expert_tag("mppi") == ""
+    for argv in (["tenet-collect", "--suite", "cheetah-vel", "--expert", "ppo"],
+                 ["tenet-train", "--suite", "mt10", "--expert", "ppo", "--out", str(tmp_path / "m.safetensors")]):
+        done = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+        assert done.returncode == 2 and done.stderr.count("\n") == 1 and "expert" in done.stderr
+    assert not (tmp_path / "m.safetensors").exists()
+
+
+def test_shipped_expert_walks_where_it_is_told():
+    path = shipped_expert_path("ant-dir")
+    if not path.is_file():
+        pytest.skip("the shipped PPO expert is not in this install")
+    suite = get_suite("ant-dir")
+    task = suite.test_tasks[0]
+    expert = PPOExpert(load_expert(path), suite.goal(task))
+    env = suite.make_env(task, "test", 0)
+    obs, _ = env.reset()
+    total, done, steps = 0.0, False, 0
+    start = None
+    while not done:
+        obs, reward, term, trunc, info = env.step(expert.act(obs))
+        start = start or (info["x_position"], info["y_position"])
+        total, done, steps = total + reward, term or trunc, steps + 1
+    heading = math.radians(suite.goal(task))
+    progress = (info["x_position"] - start[0]) * math.cos(heading) + (info["y_position"] - start[1]) * math.sin(heading)
+    assert steps == 200, "the shipped expert fell"
+    assert progress > 10.0 * 0.5, f"it moved only {progress:.2f} m along the heading in 10 s"
+    assert total > 400.0
