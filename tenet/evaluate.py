@@ -12,7 +12,10 @@ the instructed target: per task its mean +- std and the mean |achieved - instruc
 episodes.  For a free-form `--instruction`, "instructed" is the speed the sentence names (the env
 still rewards the task's own target).  `--plot velocity.png` adds the out-of-distribution
 instruction (3.5 m/s, beyond the 3.0 m/s training range, scored but never averaged in) and draws
-achieved against instructed velocity (tenet.plot).
+achieved against instructed velocity (tenet.plot).  Ant-Dir also reports the walked heading of
+each episode, the direction of the torso's displacement from its first to its last step, and its
+angle to the task's heading (mean over the episodes): it tells a policy that walks the wrong way
+from one that stands.
 """
 
 from __future__ import annotations
@@ -47,21 +50,37 @@ def achieved_velocity(velocities, window: int = VELOCITY_WINDOW) -> float:
     return float(v[-window:].mean())
 
 
-def run_episode(env, policy: Policy, max_steps: int, seed: int, velocity_key: str | None = None) -> dict:
+def walked_heading(start: tuple[float, float], end: tuple[float, float]) -> float:
+    """Direction of the displacement start -> end in degrees, [0, 360), counterclockwise from +x."""
+    return float(np.degrees(np.arctan2(end[1] - start[1], end[0] - start[0])) % 360.0)
+
+
+def heading_error(walked: np.ndarray, heading: float) -> np.ndarray:
+    """Absolute angle between walked headings and the instructed one, in [0, 180] degrees."""
+    return np.abs((np.asarray(walked, np.float64) - heading + 180.0) % 360.0 - 180.0)
+
+
+def run_episode(env, policy: Policy, max_steps: int, seed: int, velocity_key: str | None = None,
+                track_heading: bool = False) -> dict:
     """One rollout; stops at the first success, as Meta-World's own evaluation does.
 
     velocity_key: info entry holding the step's forward velocity; if given, the result also has
-    "achieved_velocity" (see `achieved_velocity`).
+    "achieved_velocity" (see `achieved_velocity`).  track_heading (Ant-Dir): the result also has
+    "walked_heading" (`walked_heading` of the torso's x/y from the first step's info to the last's).
     """
     obs, _ = env.reset(seed=seed)
     total, success, steps = 0.0, False, 0
     velocities: list[float] = []
+    start = end = (0.0, 0.0)
     for steps in range(1, max_steps + 1):
         action = policy(obs)
         obs, reward, terminated, truncated, info = env.step(action)
         total += float(reward)
         if velocity_key is not None:
             velocities.append(float(info[velocity_key]))
+        if track_heading:
+            end = (float(info["x_position"]), float(info["y_position"]))
+            start = end if steps == 1 else start
         if info.get("success", 0.0) >= 1.0:
             success = True
             break
@@ -70,11 +89,14 @@ def run_episode(env, policy: Policy, max_steps: int, seed: int, velocity_key: st
     result = {"success": success, "steps": steps, "return": total}
     if velocity_key is not None:
         result["achieved_velocity"] = achieved_velocity(velocities)
+    if track_heading:
+        result["walked_heading"] = walked_heading(start, end)
     return result
 
 
 def run_episodes(suite, task: str, policies: list[Policy], seed: int = 0, split: str = "test",
-                 goal: float | None = None, velocity_key: str | None = None) -> list[dict]:
+                 goal: float | None = None, velocity_key: str | None = None,
+                 track_heading: bool = False) -> list[dict]:
     """Episode e runs policies[e] on variation e mod n_variations of the split (one env per task).
 
     goal: a locomotion goal outside the task set (e.g. 3.5 m/s) instead of `task`'s own env.
@@ -90,15 +112,16 @@ def run_episodes(suite, task: str, policies: list[Policy], seed: int = 0, split:
         for e, policy in enumerate(policies):
             env.set_variation(e % n_var)
             results.append(run_episode(env, policy, suite.max_steps, seed=seed * 100_003 + e,
-                                       velocity_key=velocity_key))
+                                       velocity_key=velocity_key, track_heading=track_heading))
     finally:
         env.close()
     return results
 
 
-def summarize_returns(episodes: list[dict], instructed: float | None = None) -> dict:
+def summarize_returns(episodes: list[dict], instructed: float | None = None, heading: float | None = None) -> dict:
     """Return-suite metrics of one (level, task) cell: mean/std return, and with `instructed` the
-    achieved velocity mean/std and mean |achieved - instructed| over the episodes."""
+    achieved velocity mean/std and mean |achieved - instructed| over the episodes; with `heading`
+    (degrees) the mean angle between the walked headings and it."""
     returns = np.array([r["return"] for r in episodes], dtype=np.float64)
     out = {
         "episodes": len(episodes),
@@ -116,6 +139,10 @@ def summarize_returns(episodes: list[dict], instructed: float | None = None) -> 
             velocity_abs_error=float(np.mean(np.abs(v - instructed))),
             achieved_velocities=[round(float(x), 4) for x in v],
         )
+    if heading is not None:
+        walked = np.array([r["walked_heading"] for r in episodes], dtype=np.float64)
+        out.update(instructed_heading=float(heading), heading_abs_error=float(heading_error(walked, heading).mean()),
+                   walked_headings=[round(float(x), 2) for x in walked])
     return out
 
 
@@ -197,6 +224,7 @@ def evaluate(args: argparse.Namespace) -> dict:
         sentence_sets = {lvl: {t: suite.descriptions(t, LEVELS[lvl]) for t in tasks} for lvl in levels}
     by_return = suite.metric == "return"
     velocity = by_return and suite.tracks_velocity
+    heading = by_return and suite.yaw_symmetric
     ood = args.ood_velocity if args.ood_velocity is not None else (OOD_VELOCITY if args.plot else None)
     if args.plot:
         from tenet.plot import check_plot_path
@@ -249,6 +277,8 @@ def evaluate(args: argparse.Namespace) -> dict:
             if velocity:
                 line += (f"  v {detail['achieved_velocity_mean']:.3f} +- {detail['achieved_velocity_std']:.3f}"
                          f" (instructed {detail['instructed_velocity']:g}, |err| {detail['velocity_abs_error']:.3f})")
+            if heading:
+                line += f"  heading |err| {detail['heading_abs_error']:.1f} deg"
         else:
             line = f"success {detail['success']:.2f}"
         print(f"{PROG}: [{job_.level}] {job_.task:<28s} {line}{gaps}", file=sys.stderr, flush=True)
@@ -258,6 +288,9 @@ def evaluate(args: argparse.Namespace) -> dict:
             if velocity:
                 level["mean_velocity_abs_error"] = float(np.mean([d["velocity_abs_error"]
                                                                   for d in level["detail"].values()]))
+            if heading:
+                level["mean_heading_abs_error"] = float(np.mean([d["heading_abs_error"]
+                                                                 for d in level["detail"].values()]))
         else:
             level["mean_success"] = float(np.mean(list(level["per_task"].values())))
     if args.backend == "c":
@@ -269,6 +302,8 @@ def evaluate(args: argparse.Namespace) -> dict:
         results.update(metric="return", mean_return=first["mean_return"], per_task=first["per_task"])
         if velocity:
             results["mean_velocity_abs_error"] = first["mean_velocity_abs_error"]
+        if heading:
+            results["mean_heading_abs_error"] = first["mean_heading_abs_error"]
     else:
         results.update(mean_success=first["mean_success"], per_task=first["per_task"])
     results.update(
@@ -335,9 +370,12 @@ def run_job(job: Job) -> dict:
     else:
         policies = [torch_policies[e % n].act for e in range(job.episodes)]
     velocity_key = suite.velocity_key if suite.metric == "return" and suite.tracks_velocity else None
-    episodes = run_episodes(suite, job.task, policies, seed=job.seed, goal=job.goal, velocity_key=velocity_key)
+    heading = suite.metric == "return" and suite.yaw_symmetric
+    episodes = run_episodes(suite, job.task, policies, seed=job.seed, goal=job.goal, velocity_key=velocity_key,
+                            track_heading=heading)
     if suite.metric == "return":
-        detail = summarize_returns(episodes, job.instructed if velocity_key else None)
+        detail = summarize_returns(episodes, job.instructed if velocity_key else None,
+                                   suite.goal(job.task) if heading else None)
     else:
         detail = {
             "success": float(np.mean([r["success"] for r in episodes])),
@@ -401,26 +439,35 @@ def print_return_table(results: dict) -> None:
         rows = [(t, d, "") for t, d in level["detail"].items()]
         rows += [(t, d, " *") for t, d in level.get("extrapolation", {}).items()]
         velocity = "instructed_velocity" in rows[0][1]
+        heading = "instructed_heading" in rows[0][1]
         width = max(12, *(len(t) + len(mark) for t, _, mark in rows))
         head = f"[{name}] {'task':<{width}s} {'return (mean +- std)':>22s}"
         if velocity:
             head += f" {'instructed':>10s} {'achieved v (m/s)':>18s} {'|err|':>7s}"
+        if heading:
+            head += f" {'heading |err| (deg)':>20s}"
         print(head)
         for task, d, mark in rows:
             line = f"{'':{len(name) + 2}s} {task + mark:<{width}s} {d['mean_return']:12.1f} +- {d['std_return']:6.1f}"
             if velocity:
                 line += (f" {d['instructed_velocity']:10.3f} {d['achieved_velocity_mean']:9.3f} +- "
                          f"{d['achieved_velocity_std']:5.3f} {d['velocity_abs_error']:7.3f}")
+            if heading:
+                line += f" {d['heading_abs_error']:20.1f}"
             print(line)
         mean = f"{'':{len(name) + 2}s} {'mean':<{width}s} {level['mean_return']:12.1f}"
         if velocity:
             mean += f"{'':{10 + 30}s}{level['mean_velocity_abs_error']:7.3f}"
+        if heading:  # under the rows' "+- std" (10 characters), then the column
+            mean += f"{'':10s} {level['mean_heading_abs_error']:20.1f}"
         print(mean)
     if any("extrapolation" in lv for lv in results["levels"].values()):
         print("* out-of-distribution instruction (beyond the training range): not in the means")
     print(f"({n} episodes per task; return over {results['settings'].get('max_steps', '?')} steps"
-          + (f"; achieved v = mean forward velocity over the last {VELOCITY_WINDOW} steps)"
-             if "mean_velocity_abs_error" in results else ")"))
+          + (f"; achieved v = mean forward velocity over the last {VELOCITY_WINDOW} steps"
+             if "mean_velocity_abs_error" in results else "")
+          + ("; heading |err| = angle between the torso's displacement and the instructed heading"
+             if "mean_heading_abs_error" in results else "") + ")")
 
 
 def write_json(path: str, results: dict) -> None:

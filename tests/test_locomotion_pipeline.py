@@ -15,7 +15,7 @@ import pytest
 from tenet import data
 from tenet.checkpoint import random_checkpoint
 from tenet.errors import TenetError
-from tenet.evaluate import achieved_velocity, run_episode, summarize_returns
+from tenet.evaluate import achieved_velocity, heading_error, run_episode, summarize_returns, walked_heading
 from tenet.evaluate import main as eval_main
 from tenet.experts import mppi
 from tenet.suites import get_suite
@@ -196,6 +196,35 @@ def test_eval_reports_returns_per_suite(ckpts, tmp_path, capsys, suite, tasks):
         assert "achieved v (m/s)" in table
     else:
         assert all("instructed_velocity" not in d for d in detail.values())
+    if suite == "ant-dir":
+        for task, d in detail.items():
+            goal = get_suite(suite).goal(task)
+            assert d["instructed_heading"] == goal and len(d["walked_headings"]) == 2
+            assert d["heading_abs_error"] == pytest.approx(np.mean(heading_error(d["walked_headings"], goal)), abs=1e-2)
+        assert "heading |err| (deg)" in table and "mean_heading_abs_error" in res
+    else:
+        assert all("instructed_heading" not in d for d in detail.values()) and "heading |err|" not in table
+
+
+def test_walked_heading_is_the_displacement_direction_and_its_error_wraps():
+    assert walked_heading((1.0, 1.0), (1.0, 3.0)) == pytest.approx(90.0)
+    assert walked_heading((0.0, 0.0), (-1.0, -1.0)) == pytest.approx(225.0)
+    assert walked_heading((0.0, 0.0), (1.0, -1e-9)) == pytest.approx(360.0)  # just below east: [0, 360)
+    np.testing.assert_allclose(heading_error([350.0, 10.0, 180.0, 90.0], 5.0), [15.0, 5.0, 175.0, 85.0])
+    assert heading_error([185.0], 5.0)[0] == pytest.approx(180.0)
+
+
+def test_run_episode_measures_the_walked_heading_in_the_real_env():
+    env = get_suite("ant-dir").make_env("dir-043.2deg", "test", 0)
+    xy = []
+
+    def push(obs):  # record where the torso is before each action: the steps' infos should agree
+        xy.append(env.unwrapped.data.qpos[:2].copy())
+        return np.sin(0.9 * len(xy) + np.arange(8)).astype(np.float32)
+
+    r = run_episode(env, push, max_steps=40, seed=0, track_heading=True)
+    xy.append(env.unwrapped.data.qpos[:2].copy())
+    assert r["walked_heading"] == pytest.approx(walked_heading(xy[1], xy[-1]), abs=1e-9)
 
 
 def test_eval_out_of_distribution_instruction(ckpts, tmp_path):
