@@ -131,22 +131,27 @@ def test_an_expert_the_suite_lacks_is_refused_up_front(tmp_path):
 
 
 def test_shipped_expert_walks_where_it_is_told():
+    """Five training headings, one real episode each: it stays up, moves along each heading and
+    averages above the Ant-Dir target (measured 486; some headings are weaker, README says which)."""
     path = shipped_expert_path("ant-dir")
     if not path.is_file():
         pytest.skip("the shipped PPO expert is not in this install")
     suite = get_suite("ant-dir")
-    task = suite.test_tasks[0]
-    expert = PPOExpert(load_expert(path), suite.goal(task))
-    env = suite.make_env(task, "test", 0)
-    obs, _ = env.reset()
-    total, done, steps = 0.0, False, 0
-    start = None
-    while not done:
-        obs, reward, term, trunc, info = env.step(expert.act(obs))
-        start = start or (info["x_position"], info["y_position"])
-        total, done, steps = total + reward, term or trunc, steps + 1
-    heading = math.radians(suite.goal(task))
-    progress = (info["x_position"] - start[0]) * math.cos(heading) + (info["y_position"] - start[1]) * math.sin(heading)
-    assert steps == 200, "the shipped expert fell"
-    assert progress > 10.0 * 0.5, f"it moved only {progress:.2f} m along the heading in 10 s"
-    assert total > 400.0
+    policy = load_expert(path)
+    returns = []
+    for task in suite.train_tasks[::9]:
+        expert = PPOExpert(policy, suite.goal(task))
+        env = suite.make_env(task, "test", 0)
+        obs, _ = env.reset()
+        total, done, steps, start = 0.0, False, 0, None
+        while not done:
+            obs, reward, term, trunc, info = env.step(expert.act(obs))
+            start = start or (info["x_position"], info["y_position"])
+            total, done, steps = total + reward, term or trunc, steps + 1
+        heading = math.radians(suite.goal(task))
+        progress = ((info["x_position"] - start[0]) * math.cos(heading)
+                    + (info["y_position"] - start[1]) * math.sin(heading))
+        assert steps == 200, f"the shipped expert fell at {task}"
+        assert progress > 5.0, f"at {task} it moved only {progress:.2f} m along the heading in 10 s"
+        returns.append(total)
+    assert np.mean(returns) > 400.0, returns

@@ -125,7 +125,6 @@ def save_expert(path: str | Path, weights: list[np.ndarray], obs_mean: np.ndarra
                 config: dict) -> str:
     """Write the expert atomically; returns its sha256."""
     import os
-    import tempfile
 
     from safetensors.numpy import save_file
 
@@ -135,10 +134,9 @@ def save_expert(path: str | Path, weights: list[np.ndarray], obs_mean: np.ndarra
     meta = {_META_KEY: json.dumps({"format": FORMAT, "format_version": FORMAT_VERSION, **config}, sort_keys=True)}
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    os.close(fd)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")  # same directory: the rename is atomic
     try:
-        save_file(tensors, tmp, metadata=meta)
+        save_file(tensors, str(tmp), metadata=meta)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
