@@ -93,9 +93,17 @@ def test_trainer_entry_point_writes_a_loadable_expert(tmp_path):
     assert "wrote" in done.stdout and "held-out headings" in done.stdout
     policy = load_expert(out)
     assert policy.config["suite"] == "ant-dir" and policy.config["ppo"]["total_steps"] == 256
-    bad = subprocess.run([sys.executable, "-m", "tenet.experts.ppo", "--steps", "10", "--out", str(tmp_path / "x")],
-                         capture_output=True, text=True, timeout=120)
-    assert bad.returncode == 2 and "Traceback" not in bad.stderr and not (tmp_path / "x").exists()
+    scored = subprocess.run([sys.executable, "-m", "tenet.experts.ppo", "--evaluate", str(out), "--episodes", "1"],
+                            capture_output=True, text=True, timeout=300)
+    assert scored.returncode == 0, scored.stderr[-2000:]
+    assert "training headings (45): mean return" in scored.stdout and "held-out headings (5)" in scored.stdout
+    for argv, message in ((["--steps", "10", "--out", str(tmp_path / "x")], "--steps must be at least"),
+                          (["--out", str(tmp_path / "no" / "x.safetensors")], "does not exist"),
+                          ([], "--out is required")):
+        bad = subprocess.run([sys.executable, "-m", "tenet.experts.ppo", *argv], capture_output=True, text=True,
+                             timeout=120)
+        assert bad.returncode == 2 and message in bad.stderr and "Traceback" not in bad.stderr
+    assert not (tmp_path / "x").exists()
 
 
 def test_collection_with_a_ppo_expert_is_tagged_and_labelled_by_it(tmp_path, monkeypatch):

@@ -19,7 +19,8 @@ critic's value of the final state instead of counting as a termination.  Actions
 The expert file is safetensors (the actor's weights, the observation mean and variance) with a
 JSON config in its metadata; loading never unpickles.  Inference is numpy.
 
-    python -m tenet.experts.ppo --suite ant-dir --steps 3000000 --seed 0 --out ant-dir-expert.safetensors
+    python -m tenet.experts.ppo --suite ant-dir --steps 1000000 --seed 2 --out ant-dir-expert.safetensors
+    python -m tenet.experts.ppo --evaluate ppo      # the shipped expert, noise-free, per split
 """
 
 from __future__ import annotations
@@ -46,8 +47,9 @@ OBS_CLIP = 10.0  # normalised observations are clipped to +-10 (CleanRL's Normal
 
 @dataclass
 class PPOConfig:
-    total_steps: int = 3_000_000
-    """env steps in all; ~36 min on one core of the dev machine (mj_step is ~70% of it)"""
+    total_steps: int = 1_000_000
+    """env steps in all; 14 min on one core of the dev machine (mj_step is most of it). The shipped
+    expert is a 1M-step run; a 3M-step run (45 min) scored lower on the training headings"""
     envs: int = 16
     """envs stepped in lock-step: 16 x 128 = 2048 steps per update, CleanRL's batch"""
     rollout_steps: int = 128
@@ -377,11 +379,15 @@ def evaluate_heading_policy(suite, policy: HeadingPolicy, tasks: list[str], epis
 def _main(argv: list[str] | None) -> int:
     p = argparse.ArgumentParser(prog="python -m tenet.experts.ppo", description=__doc__.splitlines()[0])
     p.add_argument("--suite", default="ant-dir", help="a yaw-symmetric suite (ant-dir)")
-    p.add_argument("--steps", type=int, default=PPOConfig.total_steps, help="env steps (default 3,000,000)")
+    p.add_argument("--steps", type=int, default=PPOConfig.total_steps, help="env steps (default 1,000,000)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--envs", type=int, default=PPOConfig.envs)
     p.add_argument("--rollout-steps", type=int, default=PPOConfig.rollout_steps)
-    p.add_argument("--out", required=True, help="the expert file to write (.safetensors)")
+    p.add_argument("--out", help="the expert file to write (.safetensors)")
+    p.add_argument("--evaluate", metavar="EXPERT",
+                   help="instead of training: score an expert file ('ppo' = the shipped one), noise-free, "
+                        "on the training and the held-out headings")
+    p.add_argument("--episodes", type=int, default=3, help="episodes per heading for --evaluate (default 3)")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
     import torch
@@ -390,6 +396,12 @@ def _main(argv: list[str] | None) -> int:
 
     torch.set_num_threads(1)  # small networks: one thread is faster here
     suite = get_suite(args.suite)
+    if args.evaluate is not None:
+        return _report(suite, load_expert(resolve_ppo_expert(suite.name, args.evaluate)), args.episodes)
+    if args.out is None:
+        raise TenetError("--out is required to train (or give --evaluate EXPERT)")
+    if not Path(args.out).expanduser().resolve().parent.is_dir():
+        raise TenetError(f"output directory '{Path(args.out).parent}' does not exist")
     if args.steps < args.envs * args.rollout_steps:
         raise TenetError(f"--steps must be at least --envs x --rollout-steps ({args.envs * args.rollout_steps})")
     config = PPOConfig(total_steps=args.steps, seed=args.seed, envs=args.envs, rollout_steps=args.rollout_steps)
@@ -402,6 +414,18 @@ def _main(argv: list[str] | None) -> int:
     print(f"wrote {args.out} (sha256 {digest[:12]}): {summary['steps']} steps in {summary['seconds']:.0f} s; "
           f"deterministic return on the held-out headings {np.mean(list(test.values())):.1f} "
           f"({', '.join(f'{v:.0f}' for v in test.values())})")
+    return 0
+
+
+def _report(suite, policy: HeadingPolicy, episodes: int) -> int:
+    """--evaluate: the expert's noise-free mean return per split (how the shipped one was chosen)."""
+    if episodes <= 0:
+        raise TenetError("--episodes must be positive")
+    print(f"expert sha256 {policy.sha256[:12]}, {episodes} noise-free episodes per heading")
+    for split, tasks in (("training", suite.train_tasks), ("held-out", suite.test_tasks)):
+        returns = np.array(list(evaluate_heading_policy(suite, policy, tasks, episodes).values()))
+        print(f"{split} headings ({len(tasks)}): mean return {returns.mean():.1f}, min {returns.min():.1f}, "
+              f"{int((returns < 300).sum())} below 300")
     return 0
 
 
