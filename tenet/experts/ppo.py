@@ -2,7 +2,7 @@
 
 Why: TeNet clones whatever expert it is given, and the MPPI planner's actions are a noisy
 function of the state (they carry the planner's random draws), so cloned MPPI policies stand
-rather than walk (README, "What limits Ant-Dir").  A policy trained by RL is a smooth function of
+rather than walk (README, "Why the MPPI expert did not clone").  A policy trained by RL is a smooth function of
 the state, which is what behaviour cloning needs.  Goal-conditioned RL over 45 directions would
 cost hours here, but the ant's dynamics and reward are invariant under a rotation about the
 vertical (tenet/symmetry.py): the expert for heading theta is the heading-0 expert applied to the
@@ -21,6 +21,10 @@ JSON config in its metadata; loading never unpickles.  Inference is numpy.
 
     python -m tenet.experts.ppo --suite ant-dir --steps 1000000 --seed 2 --out ant-dir-expert.safetensors
     python -m tenet.experts.ppo --evaluate ppo      # the shipped expert, noise-free, per split
+
+Measured (17 Dec 2026, one core): 1M steps in 840 s.  The shipped expert (seed 2) returns 494.1
+noise-free over the 45 training headings (seed 0 at 3M steps: 381.5; seed 1 at 1M: 260.8), and
+TeNet cloned from 20 DART episodes of it per direction scores 441.7 on the held-out headings.
 """
 
 from __future__ import annotations
