@@ -232,7 +232,7 @@ class HeadingFrameEnvs:
         """-> next obs (reset where an episode ended), reward, terminated, truncated, and the final
         obs of truncated episodes (heading frame; rows of others are unused)."""
         n = len(self.envs)
-        raw, final = np.zeros((n, self.envs[0].obs_dim)), np.zeros((n, self.envs[0].obs_dim))
+        raw = np.zeros((n, self.envs[0].obs_dim))
         reward, term, trunc = np.zeros(n), np.zeros(n, bool), np.zeros(n, bool)
         ended: list[int] = []
         for i, env in enumerate(self.envs):
@@ -361,22 +361,15 @@ def train_ppo(suite, config: PPOConfig, progress: bool = True, log=print) -> tup
 
 
 def evaluate_heading_policy(suite, policy: HeadingPolicy, tasks: list[str], episodes: int = 1) -> dict[str, float]:
-    """Mean return per task of the deterministic expert on the suite's own envs (variations 0..)."""
+    """Mean return per task of the deterministic expert on the suite's own envs (train variations
+    0.., through tenet-eval's episode loop)."""
+    from tenet.evaluate import run_episodes
+
     out = {}
     for task in tasks:
-        expert = PPOExpert(policy, suite.goal(task))
-        returns = []
-        for k in range(episodes):
-            env = suite.make_env(task, "train", k % suite.n_variations(task, "train"))
-            obs, _ = env.reset()
-            total, done = 0.0, False
-            while not done:
-                obs, reward, term, trunc, _ = env.step(expert.act(obs, env))
-                total += float(reward)
-                done = term or trunc
-            env.close()
-            returns.append(total)
-        out[task] = float(np.mean(returns))
+        act = PPOExpert(policy, suite.goal(task)).act
+        results = run_episodes(suite, task, [act] * episodes, split="train")
+        out[task] = float(np.mean([r["return"] for r in results]))
     return out
 
 

@@ -566,17 +566,23 @@ class LocomotionSuite(Suite):
     def placeholders(self, goal: float) -> dict[str, str]:
         raise NotImplementedError
 
-    def expert_tag(self, expert: str) -> str:
-        """"" for MPPI; for "ppo" or a PPO expert file (yaw-symmetric suites only) "ppo" + the
-        first 10 hex digits of the file's sha256, so a retrained expert never reuses cached data."""
+    def _ppo_policy(self, expert: str):
+        """None for MPPI ("" or "mppi"); else the PPO expert file's policy ("ppo" = the shipped
+        one), which only yaw-symmetric suites take."""
         if expert in ("", self.expert_name):
-            return ""
+            return None
         if not self.yaw_symmetric:
             raise TenetError(f"suite {self.name} has only the {self.expert_name} expert (the PPO expert "
                              f"serves heading tasks: ant-dir; got --expert {expert!r})")
         from tenet.experts.ppo import load_expert, resolve_ppo_expert
 
-        return "ppo" + load_expert(resolve_ppo_expert(self.name, expert)).sha256[:10]
+        return load_expert(resolve_ppo_expert(self.name, expert))
+
+    def expert_tag(self, expert: str) -> str:
+        """"" for MPPI; for "ppo" or a PPO expert file (yaw-symmetric suites only) "ppo" + the
+        first 10 hex digits of the file's sha256, so a retrained expert never reuses cached data."""
+        policy = self._ppo_policy(expert)
+        return "" if policy is None else "ppo" + policy.sha256[:10]
 
     def expert(self, task: str, prior=None, prior_iterations: int = 1, expert: str = ""):
         """The suite's MPPI expert; `prior` (obs -> action) makes it policy-guided (experts/mppi.py),
@@ -585,12 +591,13 @@ class LocomotionSuite(Suite):
         from tenet.experts.mppi import MPPIExpert
 
         self.check_task(task)
-        if self.expert_tag(expert):
-            from tenet.experts.ppo import PPOExpert, load_expert, resolve_ppo_expert
+        policy = self._ppo_policy(expert)
+        if policy is not None:
+            from tenet.experts.ppo import PPOExpert
 
             if prior is not None:
                 raise TenetError(f"policy-guided collection steers the MPPI expert, not {expert!r}")
-            return PPOExpert(load_expert(resolve_ppo_expert(self.name, expert)), self.goal(task))
+            return PPOExpert(policy, self.goal(task))
         if prior is None:
             return MPPIExpert.for_suite(self.name)
         return MPPIExpert.for_suite(self.name, prior=prior, prior_iterations=prior_iterations)
