@@ -1,3 +1,8 @@
-"""TeNet: a frozen text encoder and a hypernetwork turn a sentence into a compact MLP policy."""
+"""TeNet: a sentence in, a compact robot policy out (and, through tenet.codegen, a C header).
 
-__version__ = "0.1.0"
+Importing the package registers the locomotion envs with Gymnasium ("tenet/AntDir-v0", ...).
+"""
+
+from tenet.suites.locomotion import register_envs
+
+register_envs()

@@ -12,6 +12,8 @@ import math
 from pathlib import Path
 
 import torch
+from safetensors.torch import load_file
+from tokenizers import Tokenizer
 from torch import Tensor
 
 
@@ -34,8 +36,6 @@ class BertEncoder:
     """Tokenise and run a BERT encoder; returns last hidden states and the attention mask."""
 
     def __init__(self, model_dir: Path):
-        from tokenizers import Tokenizer
-
         cfg = json.loads((model_dir / "config.json").read_text())
         self.hidden = int(cfg["hidden_size"])
         self.heads = int(cfg["num_attention_heads"])
@@ -57,8 +57,6 @@ class BertEncoder:
     def w(self) -> dict[str, Tensor]:
         """Weights, read on first use: an export whose embedding is cached never loads them."""
         if self._w is None:
-            from safetensors.torch import load_file
-
             raw = load_file(str(self._weights_path))
             prefix = "bert." if any(k.startswith("bert.") for k in raw) else ""
             self._w = {k[len(prefix) :]: v.float() for k, v in raw.items() if k.startswith(prefix)}

@@ -15,10 +15,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from safetensors import SafetensorError, safe_open
+from safetensors.torch import save_file
 
 from tenet.errors import TenetError
 from tenet.hypernet import HyperConfig, TeNet
 from tenet.policy import PolicySpec
+from tenet.pretrained import SHIPPED, default_checkpoint_path
 
 FORMAT = "tenet-checkpoint"
 FORMAT_VERSION = 1
@@ -96,7 +99,6 @@ def save_checkpoint(
     extra: dict | None = None,
 ) -> None:
     """Write a checkpoint atomically (temp file + rename)."""
-    from safetensors.torch import save_file
 
     config = {
         "format": FORMAT,
@@ -129,11 +131,10 @@ def save_checkpoint(
 
 def load_checkpoint(path: str | Path) -> Checkpoint:
     """Load and validate a checkpoint; any problem is a one-line TenetError."""
-    from safetensors import SafetensorError, safe_open
-
     path = Path(resolve_checkpoint(str(path)))
     if not path.is_file():
-        raise TenetError(f"checkpoint '{path}' does not exist")
+        hint = f" (shipped checkpoints: {', '.join(SHIPPED)})" if os.sep not in str(path) and not path.suffix else ""
+        raise TenetError(f"checkpoint '{path}' does not exist{hint}")
     try:
         raw = path.read_bytes()
         sha256 = hashlib.sha256(raw).hexdigest()
@@ -182,8 +183,6 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
 
 def resolve_checkpoint(name_or_path: str) -> Path:
     """A shipped checkpoint's name ("mt50") or a path."""
-    from tenet.pretrained import SHIPPED, default_checkpoint_path
-
     if name_or_path in SHIPPED:
         return default_checkpoint_path(name_or_path)
     return Path(name_or_path).expanduser()

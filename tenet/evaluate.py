@@ -12,7 +12,7 @@ the instructed target: per task its mean +- std and the mean |achieved - instruc
 episodes.  For a free-form `--instruction`, "instructed" is the speed the sentence names (the env
 still rewards the task's own target).  `--plot velocity.png` adds the out-of-distribution
 instruction (3.5 m/s, beyond the 3.0 m/s training range, scored but never averaged in) and draws
-achieved against instructed velocity (tenet.plot).  Ant-Dir also reports the walked heading of
+achieved against instructed velocity (recipes/plot.py).  Ant-Dir also reports the walked heading of
 each episode, the direction of the torso's displacement from its first to its last step, and its
 angle to the task's heading (mean over the episodes): it tells a policy that walks the wrong way
 from one that stands.
@@ -20,10 +20,9 @@ from one that stands.
 
 from __future__ import annotations
 
-import argparse
 import json
+import multiprocessing as mp
 import os
-import shlex
 import sys
 import time
 from dataclasses import dataclass
@@ -33,31 +32,25 @@ from typing import Callable
 
 import numpy as np
 
+from tenet.checkpoint import Checkpoint, load_checkpoint
+from tenet.cli.options import option
 from tenet.errors import TenetError
+from tenet.policy import TorchPolicy
+from tenet.recipes.plot import check_plot_path
+from tenet.runtime import limit_threads
+from tenet.suites import get_suite
+from tenet.suites.metrics import VELOCITY_WINDOW, achieved_velocity, walked_heading
+from tenet.text import check_instruction, load_encoder
 
 PROG = "tenet-eval"
 LEVELS = {"L0": "l0_test", "L1": "l1", "L2": "l2"}
-VELOCITY_WINDOW = 20  # achieved velocity = mean forward velocity over the last 20 steps (the paper's)
 OOD_VELOCITY = 3.5  # the paper figure's out-of-distribution instruction (training targets <= 3.0)
+FOLLOWED = ("velocity_abs_error", "heading_abs_error")
+"""Per-cell errors of a goal's number (suite `summarize` hooks); levels and results report their means."""
 Policy = Callable[[np.ndarray], np.ndarray]
-
-
-def achieved_velocity(velocities, window: int = VELOCITY_WINDOW) -> float:
-    """Mean of the last `window` per-step forward velocities (all of them if the episode is shorter)."""
-    v = np.asarray(velocities, dtype=np.float64).ravel()
-    if v.size == 0:
-        raise TenetError("achieved velocity of an empty episode")
-    return float(v[-window:].mean())
-
-
-def walked_heading(start: tuple[float, float], end: tuple[float, float]) -> float:
-    """Direction of the displacement start -> end in degrees, [0, 360), counterclockwise from +x."""
-    return float(np.degrees(np.arctan2(end[1] - start[1], end[0] - start[0])) % 360.0)
-
-
-def heading_error(walked: np.ndarray, heading: float) -> np.ndarray:
-    """Absolute angle between walked headings and the instructed one, in [0, 180] degrees."""
-    return np.abs((np.asarray(walked, np.float64) - heading + 180.0) % 360.0 - 180.0)
+PolicyFactory = Callable[..., Policy]
+"""checkpoint, embedding (d,), sentence=, precision= -> a policy with `.reference` (obs -> act): the
+C backend (tenet.codegen.parity.make_c_policy), handed in by the command line."""
 
 
 def run_episode(env, policy: Policy, max_steps: int, seed: int, velocity_key: str | None = None,
@@ -118,34 +111,6 @@ def run_episodes(suite, task: str, policies: list[Policy], seed: int = 0, split:
     return results
 
 
-def summarize_returns(episodes: list[dict], instructed: float | None = None, heading: float | None = None) -> dict:
-    """Return-suite metrics of one (level, task) cell: mean/std return, and with `instructed` the
-    achieved velocity mean/std and mean |achieved - instructed| over the episodes; with `heading`
-    (degrees) the mean angle between the walked headings and it."""
-    returns = np.array([r["return"] for r in episodes], dtype=np.float64)
-    out = {
-        "episodes": len(episodes),
-        "mean_return": float(returns.mean()),
-        "std_return": float(returns.std()),
-        "mean_steps": float(np.mean([r["steps"] for r in episodes])),
-        "returns": [round(float(r), 4) for r in returns],
-    }
-    if instructed is not None:
-        v = np.array([r["achieved_velocity"] for r in episodes], dtype=np.float64)
-        out.update(
-            instructed_velocity=float(instructed),
-            achieved_velocity_mean=float(v.mean()),
-            achieved_velocity_std=float(v.std()),
-            velocity_abs_error=float(np.mean(np.abs(v - instructed))),
-            achieved_velocities=[round(float(x), 4) for x in v],
-        )
-    if heading is not None:
-        walked = np.array([r["walked_heading"] for r in episodes], dtype=np.float64)
-        out.update(instructed_heading=float(heading), heading_abs_error=float(heading_error(walked, heading).mean()),
-                   walked_headings=[round(float(x), 2) for x in walked])
-    return out
-
-
 def parse_levels(text: str) -> list[str]:
     levels = [s.strip().upper() for s in text.split(",") if s.strip()]
     bad = [s for s in levels if s not in LEVELS]
@@ -154,32 +119,28 @@ def parse_levels(text: str) -> list[str]:
     return levels
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description="Evaluate a TeNet checkpoint on held-out goals and sentences.")
-    p.add_argument("--checkpoint", default="mt50", help="shipped name (mt50) or a checkpoint path (default: mt50)")
-    p.add_argument("--suite", default=None, help="suite to evaluate on (default: the checkpoint's)")
-    p.add_argument("--tasks", default=None, help="comma-separated subset of tasks (default: the suite's test tasks)")
-    p.add_argument("--episodes", type=int, default=50, help="rollouts per task and level (default: 50)")
-    p.add_argument("--levels", default="L0", help="description levels, e.g. L0,L1,L2 (default: L0)")
-    p.add_argument("--instruction", default=None, help="evaluate one free-form sentence (needs --task)")
-    p.add_argument("--task", default=None, help="task on which --instruction is evaluated")
-    p.add_argument("--encoder", default=None, help="local encoder directory if not where the checkpoint says")
-    p.add_argument("--backend", choices=("torch", "c"), default="torch",
-                   help="torch, or c: the exported C policy drives the env and torch is compared each step")
-    p.add_argument("--precision", choices=("f32", "int8"), default="f32",
-                   help="arithmetic of the C policy with --backend c (default: f32)")
-    p.add_argument("--seed", type=int, default=0, help="evaluation seed (default: 0); the locomotion suites start "
-                   "from fixed test states and their policies are deterministic, so there it changes nothing")
-    p.add_argument("--json", default=None, help="write results as JSON to this path")
-    p.add_argument("--plot", default=None,
-                   help="cheetah-vel: draw achieved vs instructed velocity (held-out targets and the "
-                        "3.5 m/s out-of-distribution instruction) to this .png/.pdf/.svg (needs matplotlib)")
-    p.add_argument("--ood-velocity", type=float, default=None,
-                   help=f"cheetah-vel: also score this out-of-distribution target speed, m/s, reported apart "
-                        f"(default: {OOD_VELOCITY} with --plot, else none)")
-    p.add_argument("--threads", type=int, default=1, help="torch threads per process (default: 1)")
-    p.add_argument("--workers", type=int, default=1, help="evaluation processes, one task at a time each (default: 1)")
-    return p
+@dataclass
+class EvalArgs:
+    checkpoint: str = option("mt50", "shipped name (mt50) or a checkpoint path (default: mt50)")
+    suite: str | None = option(None, "suite to evaluate on (default: the checkpoint's)")
+    tasks: str | None = option(None, "comma-separated subset of tasks (default: the suite's test tasks)")
+    episodes: int = option(50, "rollouts per task and level (default: 50)")
+    levels: str = option("L0", "description levels, e.g. L0,L1,L2 (default: L0)")
+    instruction: str | None = option(None, "evaluate one free-form sentence (needs --task)")
+    task: str | None = option(None, "task on which --instruction is evaluated")
+    encoder: str | None = option(None, "local encoder directory if not where the checkpoint says")
+    backend: str = option("torch", "torch, or c: the exported C policy drives the env and torch is compared each step",
+                          choices=("torch", "c"))
+    precision: str = option("f32", "arithmetic of the C policy with --backend c (default: f32)", choices=("f32", "int8"))
+    seed: int = option(0, "evaluation seed (default: 0); the locomotion suites start from fixed test states and "
+                          "their policies are deterministic, so there it changes nothing")
+    json: str | None = option(None, "write results as JSON to this path")
+    plot: str | None = option(None, "cheetah-vel: draw achieved vs instructed velocity (held-out targets and the "
+                                    "3.5 m/s out-of-distribution instruction) to this .png/.pdf/.svg (needs matplotlib)")
+    ood_velocity: float | None = option(None, f"cheetah-vel: also score this out-of-distribution target speed, m/s, "
+                                              f"reported apart (default: {OOD_VELOCITY} with --plot, else none)")
+    threads: int = option(1, "torch threads per process (default: 1)")
+    workers: int = option(1, "evaluation processes, one task at a time each (default: 1)")
 
 
 def trained_tasks(ckpt, suite) -> list[str]:
@@ -188,18 +149,16 @@ def trained_tasks(ckpt, suite) -> list[str]:
     return [t for t in suite.train_tasks if t in seen] or list(suite.train_tasks)
 
 
-def evaluate(args: argparse.Namespace) -> dict:
-    from tenet.checkpoint import load_checkpoint
-    from tenet.cli import limit_threads
-    from tenet.suites import get_suite
-    from tenet.text import check_instruction, load_encoder
-
+def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactory | None = None) -> dict:
+    """The whole protocol for one checkpoint; `c_policy` builds the C policies of `--backend c`."""
     if args.episodes <= 0 or args.workers <= 0:
         raise TenetError("--episodes and --workers must be positive")
     if args.precision != "f32" and args.backend != "c":
         raise TenetError("--precision int8 needs --backend c (the torch policy is float32)")
     if (args.instruction is None) != (args.task is None):
         raise TenetError("--instruction and --task go together")
+    if args.backend == "c" and c_policy is None:
+        raise TenetError("--backend c needs the exporter (tenet.codegen), which this caller did not hand in")
     if args.json:
         out_dir = Path(args.json).expanduser().resolve().parent
         if not out_dir.is_dir():
@@ -223,12 +182,9 @@ def evaluate(args: argparse.Namespace) -> dict:
                 suite.check_task(t)
         sentence_sets = {lvl: {t: suite.descriptions(t, LEVELS[lvl]) for t in tasks} for lvl in levels}
     by_return = suite.metric == "return"
-    velocity = by_return and suite.tracks_velocity
-    heading = by_return and suite.yaw_symmetric
+    velocity = suite.goal_quantity == "velocity"
     ood = args.ood_velocity if args.ood_velocity is not None else (OOD_VELOCITY if args.plot else None)
     if args.plot:
-        from tenet.plot import check_plot_path
-
         if not velocity:
             raise TenetError(f"--plot draws achieved vs instructed velocity: cheetah-vel only (not {suite.name})")
         if args.instruction is not None:
@@ -241,18 +197,13 @@ def evaluate(args: argparse.Namespace) -> dict:
     encoder = load_encoder(args.encoder or ckpt.encoder, ckpt.pooling)
 
     def instructed(task: str, texts: list[str]) -> float | None:
-        """What the sentence asks for (cheetah-vel): its own number for a free-form instruction."""
-        if not velocity:
-            return None
-        if args.instruction is not None:
-            named = suite.instructed_velocity(texts[0])
-            return suite.goal(task) if named is None else named
-        return suite.goal(task)
+        """What the sentences ask for (the suite's number); its own for a free-form instruction."""
+        return suite.instructed(task, texts[0] if args.instruction is not None else None)
 
     def job(level: str, task: str, texts: list[str], **extra) -> Job:
         return Job(level=level, task=task, texts=texts, embeddings=encoder.embed(texts, prog=PROG),
-                   episodes=args.episodes, seed=args.seed, backend=args.backend, checkpoint=str(ckpt.path),
-                   suite=suite.name, precision=args.precision, **extra)
+                   episodes=args.episodes, seed=args.seed, checkpoint=str(ckpt.path), suite=suite.name,
+                   precision=args.precision, c_policy=c_policy if args.backend == "c" else None, **extra)
 
     jobs = [job(level, task, per_task[task], instructed=instructed(task, per_task[task]))
             for level, per_task in sentence_sets.items() for task in tasks]
@@ -274,10 +225,10 @@ def evaluate(args: argparse.Namespace) -> dict:
                     f"  max|C-reference| {detail['max_abs_action_delta_c_vs_reference']:.2e}")
         if by_return:
             line = f"return {detail['mean_return']:.1f} +- {detail['std_return']:.1f}"
-            if velocity:
+            if "velocity_abs_error" in detail:
                 line += (f"  v {detail['achieved_velocity_mean']:.3f} +- {detail['achieved_velocity_std']:.3f}"
                          f" (instructed {detail['instructed_velocity']:g}, |err| {detail['velocity_abs_error']:.3f})")
-            if heading:
+            if "heading_abs_error" in detail:
                 line += f"  heading |err| {detail['heading_abs_error']:.1f} deg"
         else:
             line = f"success {detail['success']:.2f}"
@@ -285,12 +236,9 @@ def evaluate(args: argparse.Namespace) -> dict:
     for level in results["levels"].values():
         if by_return:
             level["mean_return"] = float(np.mean(list(level["per_task"].values())))
-            if velocity:
-                level["mean_velocity_abs_error"] = float(np.mean([d["velocity_abs_error"]
-                                                                  for d in level["detail"].values()]))
-            if heading:
-                level["mean_heading_abs_error"] = float(np.mean([d["heading_abs_error"]
-                                                                 for d in level["detail"].values()]))
+            for key in FOLLOWED:
+                if all(key in d for d in level["detail"].values()):
+                    level[f"mean_{key}"] = float(np.mean([d[key] for d in level["detail"].values()]))
         else:
             level["mean_success"] = float(np.mean(list(level["per_task"].values())))
     if args.backend == "c":
@@ -300,10 +248,7 @@ def evaluate(args: argparse.Namespace) -> dict:
     first = next(iter(results["levels"].values()))
     if by_return:
         results.update(metric="return", mean_return=first["mean_return"], per_task=first["per_task"])
-        if velocity:
-            results["mean_velocity_abs_error"] = first["mean_velocity_abs_error"]
-        if heading:
-            results["mean_heading_abs_error"] = first["mean_heading_abs_error"]
+        results.update({f"mean_{key}": first[f"mean_{key}"] for key in FOLLOWED if f"mean_{key}" in first})
     else:
         results.update(mean_success=first["mean_success"], per_task=first["per_task"])
     results.update(
@@ -313,7 +258,7 @@ def evaluate(args: argparse.Namespace) -> dict:
             "seed": args.seed, "backend": args.backend, "precision": args.precision, "split": "test",
             "workers": args.workers,
             "instruction": args.instruction, "task": args.task,
-            "command": "tenet-eval " + " ".join(shlex.quote(a) for a in args.argv),
+            "command": command,
             **({"metric": "return", "max_steps": suite.max_steps} if by_return else {}),
             **({"velocity_window": VELOCITY_WINDOW, "ood_velocity": ood,
                 "train_max_velocity": max(suite.goal(t) for t in trained_tasks(ckpt, suite))} if velocity else {}),
@@ -333,56 +278,37 @@ class Job:
     embeddings: np.ndarray
     episodes: int
     seed: int
-    backend: str
     checkpoint: str
     suite: str
     precision: str = "f32"
+    c_policy: PolicyFactory | None = None  # the C backend (--backend c); None: torch
     goal: float | None = None  # locomotion goal outside the task set (the OOD instruction's env)
     instructed: float | None = None  # cheetah-vel: the velocity the sentences ask for
     extrapolation: bool = False  # out-of-distribution cell: reported apart, not in the means
 
 
 @lru_cache(maxsize=2)
-def _checkpoint(path: str):
-    from tenet.checkpoint import load_checkpoint
-
+def _checkpoint(path: str) -> Checkpoint:
     return load_checkpoint(path)
 
 
 def run_job(job: Job) -> dict:
     """Roll out one cell: sentence e mod n and test variation e mod n_variations for episode e."""
-    from tenet.policy import TorchPolicy
-    from tenet.suites import get_suite
-
     ckpt = _checkpoint(job.checkpoint)
     suite = get_suite(job.suite)
     thetas = ckpt.instantiate(job.embeddings)
     n = len(job.texts)
     torch_policies = [TorchPolicy(ckpt.spec, th, ckpt.obs_mean, ckpt.obs_std) for th in thetas]
     max_delta = {"torch": 0.0, "reference": 0.0}
-    if job.backend == "c":
-        # The only place tenet/ reaches into the exporter: the C backend is the exporter's product.
-        from tenet.codegen.cpolicy import make_c_policy
-
-        c_policies = [make_c_policy(ckpt, emb, sentence=text, precision=job.precision)
+    if job.c_policy is not None:
+        c_policies = [job.c_policy(ckpt, emb, sentence=text, precision=job.precision)
                       for emb, text in zip(job.embeddings, job.texts)]
         policies = [_compared(c_policies[e % n], torch_policies[e % n].act, max_delta) for e in range(job.episodes)]
     else:
         policies = [torch_policies[e % n].act for e in range(job.episodes)]
-    velocity_key = suite.velocity_key if suite.metric == "return" and suite.tracks_velocity else None
-    heading = suite.metric == "return" and suite.yaw_symmetric
-    episodes = run_episodes(suite, job.task, policies, seed=job.seed, goal=job.goal, velocity_key=velocity_key,
-                            track_heading=heading)
-    if suite.metric == "return":
-        detail = summarize_returns(episodes, job.instructed if velocity_key else None,
-                                   suite.goal(job.task) if heading else None)
-    else:
-        detail = {
-            "success": float(np.mean([r["success"] for r in episodes])),
-            "mean_steps": float(np.mean([r["steps"] for r in episodes])),
-            "mean_return": float(np.mean([r["return"] for r in episodes])),
-        }
-    if job.backend == "c":
+    episodes = run_episodes(suite, job.task, policies, seed=job.seed, goal=job.goal, **suite.rollout_options())
+    detail = suite.summarize(episodes, job.task, job.instructed)
+    if job.c_policy is not None:
         detail["max_abs_action_delta_c_vs_torch"] = max_delta["torch"]
         detail["max_abs_action_delta_c_vs_reference"] = max_delta["reference"]
     return detail
@@ -393,15 +319,11 @@ def _map(fn, jobs: list, workers: int, threads: int):
     if workers <= 1 or len(jobs) <= 1:
         yield from map(fn, jobs)
         return
-    import multiprocessing as mp
-
     with mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=_init_worker, initargs=(threads,)) as pool:
         yield from pool.imap(fn, jobs)
 
 
 def _init_worker(threads: int) -> None:
-    from tenet.cli import limit_threads
-
     limit_threads(threads)
 
 
@@ -475,28 +397,3 @@ def write_json(path: str, results: dict) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
     os.replace(tmp, path)
-
-
-def main(argv: list[str] | None = None) -> None:
-    from tenet.cli import run_main
-
-    def body(argv: list[str] | None) -> int:
-        args = build_parser().parse_args(argv)
-        args.argv = sys.argv[1:] if argv is None else argv
-        results = evaluate(args)
-        print_table(results)
-        if args.json:
-            write_json(args.json, results)
-            print(f"{PROG}: wrote {args.json}")
-        if args.plot:
-            from tenet.plot import velocity_plot
-
-            velocity_plot(results, args.plot)
-            print(f"{PROG}: wrote {args.plot}")
-        return 0
-
-    run_main(body, PROG, argv)
-
-
-if __name__ == "__main__":
-    main()

@@ -5,130 +5,82 @@ samples a few tasks, one training (L0) description per task, and a batch of that
 states; the hypernetwork generates each task's policy once and the Gaussian NLL of the expert
 label under that policy is minimised. The deterministic mean action is what gets deployed.
 
-Locomotion can add policy-guided rounds (`--guided-rounds`, tenet/guided.py): the fitted policies
-steer the MPPI expert that collects the next dataset, and a fresh model is fitted to the latest
-rounds' data; each round's checkpoint is kept beside the final one (`<out>.round<k>`).
+Variants that reuse `fit` live in tenet/recipes/: policy-guided rounds (guided.py) and Ant-Dir's
+heading rotation (rotation.py); `tenet-train` (tenet/cli/train.py) picks them from its flags.
 """
 
 from __future__ import annotations
 
-import argparse
-import ast
-import inspect
 import math
-import shlex
 import sys
 import time
-from dataclasses import asdict, dataclass, fields, replace
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import torch
+from tqdm import tqdm
 
+from tenet.checkpoint import save_checkpoint
+from tenet.cli.options import option
+from tenet.data.collect import load_demos
+from tenet.data.store import Demos
 from tenet.errors import TenetError
+from tenet.evaluate import run_episodes
+from tenet.experts import expert_tag
+from tenet.hypernet import HEAD_DTYPES, HyperConfig, TeNet
+from tenet.policy import PolicySpec, TorchPolicy, batched_forward
+from tenet.suites import Suite, get_suite
+from tenet.text import TextEncoder, load_encoder
 
 PROG = "tenet-train"
 
 
 @dataclass
-class TrainArgs:
-    suite: str = "mt10"
-    """benchmark suite (mt10, mt50, ml1-pick-place, cheetah-vel, cheetah-dir, ant-dir)"""
-    encoder: str = "minilm"
-    """frozen text encoder: 'minilm' (shipped) or a local Hugging Face model directory"""
-    pooling: str | None = None
-    """mean (default) or last (decoder-only encoders)"""
-    tasks: str = ""
-    """comma-separated subset of the suite's training tasks (default: all)"""
-    steps: int = 20000
-    """optimiser steps"""
-    seed: int = 0
-    """training seed (initialisation, batches); deterministic for a given seed"""
-    out: str = ""
-    """checkpoint path (default runs/<suite>-s<seed>.safetensors)"""
-    episodes: int | None = None
-    """expert demonstrations per task (default: the suite's; Meta-World keeps the successful ones)"""
-    dart: float | None = None
-    """DART noise std on executed actions during collection, labels stay clean (default: the suite's)"""
-    expert: str = ""
-    """demonstrator: '' = the suite's own (Meta-World scripted, locomotion MPPI); ant-dir also takes
-    'ppo' (the shipped heading-frame PPO expert, tenet/experts/ppo.py) or a PPO expert file"""
-    data_seed: int = 0
-    """seed of the demo collection (kept apart from the training seed so seeds share data)"""
-    tasks_per_step: int = 10
-    """tasks per optimiser step (all tasks when the suite has fewer)"""
-    batch_per_task: int = 256
-    """demo states per task per step"""
-    lr: float = 1e-3
-    """peak AdamW learning rate (cosine decay to 1% after a short warm-up)"""
-    weight_decay: float = 0.0
-    """AdamW decoupled weight decay on every hypernetwork parameter"""
-    hidden: str = "256,128"
-    """hidden sizes of the generated MLP: 39-256-128-4 = 43,652 parameters on Meta-World"""
-    cond_dim: int = 64
-    """width of the projected text embedding g(z) (the head is cond_dim x params)"""
-    head_dtype: str = "float32"
-    """storage of the head: float32, or float16 (half the checkpoint bytes: cond_dim 128 in the
-    MT50 budget); the head is rounded to it before the final save, so the file is what was scored"""
-    beta_nll: float = 0.0
-    """beta-NLL weight (Seitzer et al. 2022): each term times stop-grad(sigma^(2 beta)); 0 = plain
-    Gaussian NLL. A learned sigma lets hard tasks inflate it and fade from the gradient; beta > 0
-    counters that (MT50 run of Dec 2026: hammer-v3 stayed at MSE 0.19 with plain NLL)."""
-    text_noise: float = 0.0
-    """std of Gaussian noise added to the unit text embedding during training (paraphrase robustness)"""
-    eval_every: int = 5000
-    """steps between quick held-out evaluations (0 = off)"""
-    eval_episodes: int = 2
-    """episodes per task in a quick evaluation"""
-    guided_rounds: int = 0
-    """policy-guided rounds (locomotion): collect with MPPI steered by the last policy, refit, repeat
-    (tenet/guided.py); 0 = plain behaviour cloning of the expert demos"""
-    guided_episodes: int = 8
-    """episodes per task collected in each guided round"""
-    guided_keep: int = 3
-    """each guided round fits the data of this many latest guided rounds"""
-    guided_steps: int = 0
-    """optimiser steps of each guided round's fit (0 = --steps); guided labels are a function of the
-    state, so longer fits help there (Ant-Dir, Dec 2026) where they hurt on plain MPPI labels"""
-    guided_from: str = ""
-    """steer the first guided round with this checkpoint (shipped name or path) instead of fitting
-    round 0 to the plain demos: continues an earlier guided run with other round settings"""
-    guided_iterations: int = 1
-    """planner iterations per guided step on top of the policy's rollout: a larger improvement per
-    round at proportional collection cost (the guided datasets' names record it when not 1)"""
-    rotate: bool = False
-    """Ant-Dir: fit every task on all training states rotated about the vertical into its heading
-    (the ant's dynamics and reward are yaw-invariant; tenet/symmetry.py): tasks x the data"""
-    threads: int = 1
-    """torch threads (one is fastest for these sizes on 2 cores)"""
-    workers: int = 2
-    """processes for demo collection"""
-    progress: bool = True
-    """show progress bars"""
+class TrainConfig:
+    """Plain behaviour cloning; `tenet-train` adds the recipes' options (recipes/guided.py, rotation.py)."""
+
+    suite: str = option("mt10", "benchmark suite (mt10, mt50, ml1-pick-place, cheetah-vel, cheetah-dir, ant-dir)")
+    encoder: str = option("minilm", "frozen text encoder: 'minilm' (shipped) or a local Hugging Face model directory")
+    pooling: str | None = option(None, "mean (default) or last (decoder-only encoders)")
+    tasks: str = option("", "comma-separated subset of the suite's training tasks (default: all)")
+    steps: int = option(20000, "optimiser steps")
+    seed: int = option(0, "training seed (initialisation, batches); deterministic for a given seed")
+    out: str = option("", "checkpoint path (default runs/<suite>-s<seed>.safetensors)")
+    episodes: int | None = option(None, "expert demonstrations per task (default: the suite's; Meta-World keeps the "
+                                        "successful ones)")
+    dart: float | None = option(None, "DART noise std on executed actions during collection, labels stay clean "
+                                      "(default: the suite's)")
+    expert: str = option("", "demonstrator: '' = the suite's own (Meta-World scripted, locomotion MPPI); ant-dir also "
+                             "takes 'ppo' (the shipped heading-frame PPO expert, tenet/experts/ppo.py) or a PPO expert "
+                             "file")
+    data_seed: int = option(0, "seed of the demo collection (kept apart from the training seed so seeds share data)")
+    tasks_per_step: int = option(10, "tasks per optimiser step (all tasks when the suite has fewer)")
+    batch_per_task: int = option(256, "demo states per task per step")
+    lr: float = option(1e-3, "peak AdamW learning rate (cosine decay to 1% after a short warm-up)")
+    weight_decay: float = option(0.0, "AdamW decoupled weight decay on every hypernetwork parameter")
+    hidden: str = option("256,128", "hidden sizes of the generated MLP: 39-256-128-4 = 43,652 parameters on "
+                                    "Meta-World")
+    cond_dim: int = option(64, "width of the projected text embedding g(z) (the head is cond_dim x params)")
+    head_dtype: str = option("float32", "storage of the head: float32, or float16 (half the checkpoint bytes: "
+                                        "cond_dim 128 in the MT50 budget); the head is rounded to it before the final "
+                                        "save, so the file is what was scored")
+    beta_nll: float = option(0.0, "beta-NLL weight (Seitzer et al. 2022): each term times stop-grad(sigma^(2 beta)); "
+                                  "0 = plain Gaussian NLL. A learned sigma lets hard tasks inflate it and fade from "
+                                  "the gradient; beta > 0 counters that")
+    text_noise: float = option(0.0, "std of Gaussian noise added to the unit text embedding during training "
+                                    "(paraphrase robustness)")
+    eval_every: int = option(5000, "steps between quick held-out evaluations (0 = off)")
+    eval_episodes: int = option(2, "episodes per task in a quick evaluation")
+    threads: int = option(1, "torch threads (one is fastest for these sizes on 2 cores)")
+    workers: int = option(2, "processes for demo collection")
+    progress: bool = option(True, "show progress bars")
 
 
-def field_docs(cls: type) -> dict[str, str]:
-    """The string literal under each dataclass field (CleanRL-style), for --help."""
-    docs: dict[str, str] = {}
-    body = ast.parse(inspect.getsource(cls)).body[0].body
-    for node, nxt in zip(body, body[1:]):
-        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
-            docs[node.target.id] = str(nxt.value.value)
-    return docs
-
-
-def parse_args(argv: list[str] | None) -> TrainArgs:
-    parser = argparse.ArgumentParser(prog=PROG, description="Train Direct TeNet by behaviour cloning.")
-    docs = field_docs(TrainArgs)
-    for f in fields(TrainArgs):
-        flag = "--" + f.name.replace("_", "-")
-        doc = docs.get(f.name, "").replace("%", "%%")  # argparse formats help strings with %
-        doc += f" (default: {f.default})" if f.default not in ("", None) else ""
-        if f.type in ("bool", bool):
-            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default, help=doc)
-        else:
-            kind = {"int": int, "float": float}.get(str(f.type).removesuffix(" | None"), str)
-            parser.add_argument(flag, type=kind, default=f.default, help=doc)
-    return TrainArgs(**vars(parser.parse_args(argv)))
+Augment = Callable[[Demos, Suite, list[str]], Demos]
+"""A transform of the demos before a fit (recipes/rotation.py); the checkpoint records both sizes."""
 
 
 def parse_hidden(text: str) -> tuple[int, ...]:
@@ -159,101 +111,63 @@ def lr_at(step: int, total: int, peak: float, warmup: int = 500) -> float:
     return peak * (0.01 + 0.99 * 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress))))
 
 
-def train(args: TrainArgs, command: str) -> Path:
-    """Plain behaviour cloning, or R policy-guided rounds after it (each a fresh fit)."""
-    from tenet.cli import keep_freed_memory, limit_threads
-    from tenet.data import load_demos
-    from tenet.hypernet import HEAD_DTYPES
-    from tenet.suites import get_suite
-    from tenet.text import load_encoder
-
-    # ---- config -------------------------------------------------------------------------------
-    suite = get_suite(args.suite)
-    episodes = suite.default_episodes if args.episodes is None else args.episodes
-    dart = suite.default_dart if args.dart is None else args.dart
-    if args.steps <= 0 or episodes <= 0 or args.batch_per_task <= 0 or args.tasks_per_step <= 0:
+def check_config(config: TrainConfig) -> Suite:
+    """Refuse a bad configuration before any data is collected; -> the suite."""
+    suite = get_suite(config.suite)
+    episodes = suite.default_episodes if config.episodes is None else config.episodes
+    if config.steps <= 0 or episodes <= 0 or config.batch_per_task <= 0 or config.tasks_per_step <= 0:
         raise TenetError("--steps, --episodes, --batch-per-task and --tasks-per-step must be positive")
-    if (args.guided_rounds < 0 or args.guided_episodes <= 0 or args.guided_keep <= 0 or args.guided_steps < 0
-            or args.guided_iterations <= 0):
-        raise TenetError("--guided-rounds and --guided-steps must be >= 0, --guided-episodes, --guided-keep and "
-                         "--guided-iterations positive")
-    if args.guided_rounds and suite.expert_name != "mppi":
-        raise TenetError(f"--guided-rounds needs a planning expert (locomotion suites), not {suite.name}")
-    suite.expert_tag(args.expert)  # an expert the suite does not offer fails before any collection
-    if args.rotate:
-        from tenet.symmetry import check_yaw_symmetric
+    expert_tag(suite, config.expert)  # an expert the suite does not offer fails before any collection
+    if config.head_dtype not in HEAD_DTYPES:
+        raise TenetError(f"--head-dtype must be one of {', '.join(HEAD_DTYPES)} (got {config.head_dtype!r})")
+    return suite
 
-        check_yaw_symmetric(suite)
-    if args.head_dtype not in HEAD_DTYPES:
-        raise TenetError(f"--head-dtype must be one of {', '.join(HEAD_DTYPES)} (got {args.head_dtype!r})")
-    limit_threads(args.threads)
-    keep_freed_memory()  # ~10% less CPU per step: no page faults re-mapping the same activations
 
-    # ---- data: demos and description embeddings ----------------------------------------------
+def plan_run(config: TrainConfig, suite: Suite) -> tuple[list[str], Path]:
+    """The run's tasks and checkpoint path (its directory must exist; runs/ is made if defaulted)."""
     tasks = list(suite.train_tasks)
-    if args.tasks:
-        tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
+    if config.tasks:
+        tasks = [t.strip() for t in config.tasks.split(",") if t.strip()]
         for t in tasks:
             suite.check_task(t)
-    out = Path(args.out or f"runs/{suite.name}-s{args.seed}.safetensors")
-    if not args.out:
+    out = Path(config.out or f"runs/{suite.name}-s{config.seed}.safetensors")
+    if not config.out:
         out.parent.mkdir(parents=True, exist_ok=True)
     if not out.parent.is_dir():
         raise TenetError(f"output directory '{out.parent}' does not exist")
-    if args.guided_from and not args.guided_rounds:
-        raise TenetError("--guided-from needs --guided-rounds (it only steers guided rounds)")
-    encoder = load_encoder(args.encoder, args.pooling)
-    if args.guided_from:
-        from tenet.checkpoint import resolve_checkpoint
-
-        checkpoint = resolve_checkpoint(args.guided_from)
-    else:
-        demos = load_demos(suite, episodes, dart_sigma=dart, seed=args.data_seed, tasks=tasks,
-                           workers=args.workers, progress=args.progress, expert=args.expert)
-        if not args.guided_rounds:
-            return fit(args, command, suite, tasks, encoder, demos, out)
-        checkpoint = fit(args, command, suite, tasks, encoder, demos, round_path(out, 0))
-    from tenet.data import concat_demos
-    from tenet.guided import guide_from_checkpoint
-
-    rounds: list = []
-    round_args = replace(args, steps=args.guided_steps or args.steps)
-    for k in range(1, args.guided_rounds + 1):
-        guide = guide_from_checkpoint(checkpoint, suite, tasks, encoder, args.guided_iterations)
-        print(f"{PROG}: guided round {k}/{args.guided_rounds}: collecting with MPPI steered by "
-              f"{checkpoint} (guide {guide.tag})", flush=True)
-        rounds.append(load_demos(suite, args.guided_episodes, dart_sigma=dart, seed=args.data_seed + k,
-                                 tasks=tasks, workers=args.workers, progress=args.progress, guide=guide))
-        kept = rounds[-args.guided_keep:]
-        info = {"guided_round": k, "guide": guide.tag, "datasets": [d.dataset_id for d in kept]}
-        if args.guided_from:
-            info["guided_from"] = args.guided_from
-        checkpoint = fit(round_args, command, suite, tasks, encoder, concat_demos(kept),
-                         out if k == args.guided_rounds else round_path(out, k), info)
-    return checkpoint
+    return tasks, out
 
 
-def round_path(out: Path, k: int) -> Path:
-    """Where guided round k's checkpoint goes, beside the final one."""
-    return out.with_name(f"{out.stem}.round{k}{out.suffix}")
+def plain_demos(config: TrainConfig, suite: Suite, tasks: list[str]) -> Demos:
+    """The run's expert demonstrations (collected once, then cached)."""
+    episodes = suite.default_episodes if config.episodes is None else config.episodes
+    dart = suite.default_dart if config.dart is None else config.dart
+    return load_demos(suite, episodes, dart_sigma=dart, seed=config.data_seed, tasks=tasks, workers=config.workers,
+                      progress=config.progress, expert=config.expert)
 
 
-def fit(args: TrainArgs, command: str, suite, tasks: list[str], encoder, demos, out: Path,
-        round_info: dict | None = None) -> Path:
-    """Fit a fresh hypernetwork to `demos` and save it: model, loop, save."""
-    import torch
+def train(config: TrainConfig, command: str, augment: Augment | None = None,
+          recipe_args: dict[str, Any] | None = None) -> Path:
+    """Plain behaviour cloning: config -> data -> model -> loop -> save (one fit)."""
+    suite = check_config(config)
+    tasks, out = plan_run(config, suite)
+    encoder = load_encoder(config.encoder, config.pooling)
+    return fit(config, command, suite, tasks, encoder, plain_demos(config, suite, tasks), out, augment=augment,
+               recipe_args=recipe_args)
 
-    from tenet.checkpoint import save_checkpoint
-    from tenet.hypernet import HyperConfig, TeNet
-    from tenet.policy import PolicySpec, batched_forward
 
+def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder: TextEncoder, demos: Demos,
+        out: Path, round_info: dict | None = None, augment: Augment | None = None,
+        recipe_args: dict[str, Any] | None = None) -> Path:
+    """Fit a fresh hypernetwork to `demos` and save it: model, loop, save.
+
+    augment: a transform of the demos first; recipe_args: the recipes' options, recorded beside
+    `args` in the checkpoint's train_args."""
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
     source_states = len(demos)
-    if args.rotate:
-        from tenet.symmetry import augment_by_rotation
-
-        demos = augment_by_rotation(demos, suite, tasks)
+    if augment is not None:
+        demos = augment(demos, suite, tasks)
     rows_of_task = [np.flatnonzero(demos.task_index == demos.task_names.index(t)) for t in tasks]
     empty = [t for t, rows in zip(tasks, rows_of_task) if len(rows) == 0]
     if empty:
@@ -287,8 +201,6 @@ def fit(args: TrainArgs, command: str, suite, tasks: list[str], encoder, demos, 
     )
 
     # ---- loop ---------------------------------------------------------------------------------
-    from tqdm import tqdm
-
     tasks_per_step = min(args.tasks_per_step, len(tasks))
     history: list[dict] = []
     started = time.time()
@@ -341,20 +253,16 @@ def fit(args: TrainArgs, command: str, suite, tasks: list[str], encoder, demos, 
         out, model, suite=suite.name, encoder=encoder.id, pooling=encoder.pooling,
         obs_mean=obs_mean, obs_std=obs_std, train_texts=train_texts, train_text_tasks=train_text_tasks,
         train_embeddings=train_embeddings, command=command, metrics=metrics,
-        extra={"train_args": asdict(args), "task_names": tasks},
+        extra={"train_args": {**asdict(args), **(recipe_args or {})}, "task_names": tasks},
     )
     print(f"{PROG}: trained {args.steps} steps in {train_seconds:.0f} s, final NLL {running:.4f}; wrote {out}")
     return out
 
 
-def quick_eval(model, suite, encoder, obs_mean, obs_std, episodes: int, seed: int, model_tasks: list[str]) -> float:
+def quick_eval(model: TeNet, suite: Suite, encoder: TextEncoder, obs_mean: np.ndarray, obs_std: np.ndarray,
+               episodes: int, seed: int, model_tasks: list[str]) -> float:
     """Mean success (or return, by the suite's metric) over held-out L0 sentences and test
     variations, a few episodes per task."""
-    import torch
-
-    from tenet.evaluate import run_episodes
-    from tenet.policy import TorchPolicy
-
     was_training = model.training
     model.eval()
     rates = []
@@ -368,19 +276,3 @@ def quick_eval(model, suite, encoder, obs_mean, obs_std, episodes: int, seed: in
         rates.append(np.mean([r[suite.metric] for r in results]))
     model.train(was_training)
     return float(np.mean(rates))
-
-
-def main(argv: list[str] | None = None) -> None:
-    from tenet.cli import run_main
-
-    def body(argv: list[str] | None) -> int:
-        args = parse_args(argv)
-        command = "tenet-train " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
-        train(args, command)
-        return 0
-
-    run_main(body, PROG, argv)
-
-
-if __name__ == "__main__":
-    main()

@@ -9,7 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from tenet import data
+from tenet.data import collect, naming, store
+from tenet.experts import make_expert
 from tenet.errors import TenetError
 from tenet.suites import get_suite
 
@@ -21,7 +22,7 @@ def cache(tmp_path, monkeypatch):
 
 
 def _minari_episodes(did):
-    minari = data._use_local_minari()
+    minari = store.use_local_minari()
     return list(minari.load_dataset(did).iterate_episodes())
 
 
@@ -29,10 +30,10 @@ def _minari_episodes(did):
                                         ("ml1-pick-place", "pick-place-goal-00")])
 def test_one_expert_episode_round_trips_through_minari(cache, suite, task):
     s = get_suite(suite)
-    did = data.collect(s, 1, 0.0, 0, tasks=[task], progress=False)
+    did = collect.collect(s, 1, 0.0, 0, tasks=[task], progress=False)
     assert did.startswith(f"tenet/{suite}-e1-dart0p00-s0-t") and did.endswith(f"-v{s.dataset_version}")
     assert (cache / "minari" / did / "data" / "main_data.hdf5").is_file()
-    shard = data._shard_episodes(data.shard_dir(s, 1, 0.0, 0) / f"{task}.npz")[0]
+    shard = store.shard_episodes(naming.shard_dir(s, 1, 0.0, 0) / f"{task}.npz")[0]
     (ep,) = _minari_episodes(did)
     np.testing.assert_array_equal(ep.observations, shard["obs"])  # float64, bit-identical
     np.testing.assert_array_equal(ep.actions, shard["action"])
@@ -49,7 +50,7 @@ def test_one_expert_episode_round_trips_through_minari(cache, suite, task):
     assert ep.terminations[-1] and not ep.terminations[:-1].any() and not ep.truncations.any()
     if suite == "ml1-pick-place":
         assert np.all(ep.observations[:, 36:39] == 0.0)
-    demos = data.load_demos(s, 1, 0.0, 0, tasks=[task], progress=False)
+    demos = collect.load_demos(s, 1, 0.0, 0, tasks=[task], progress=False)
     assert demos.dataset_id == did and demos.success_rate == {task: 1.0}
     np.testing.assert_array_equal(demos.obs, ep.observations[:T].astype(np.float32))
     np.testing.assert_array_equal(demos.label, ep.infos["label_action"][:T].astype(np.float32))
@@ -61,10 +62,10 @@ def test_one_expert_episode_round_trips_through_minari(cache, suite, task):
 def test_dart_labels_are_clean_and_clipped_executed_actions_noisy(cache):
     s = get_suite("mt10")
     task = "push-v3"
-    did = data.collect(s, 2, 0.3, 7, tasks=[task], progress=False)
+    did = collect.collect(s, 2, 0.3, 7, tasks=[task], progress=False)
     eps = _minari_episodes(did)
     assert [int(e.infos["variation"][0]) for e in eps] == [0, 1]  # episode k -> variation k mod 50
-    expert = s.expert(task)
+    expert = make_expert(s, task)
     env = s.make_env(task, "train", 0)
     exceeded = False
     for ep in eps:
@@ -78,72 +79,72 @@ def test_dart_labels_are_clean_and_clipped_executed_actions_noisy(cache):
         exceeded |= any(np.abs(expert.act_raw(o, env)).max() > 1.0 for o in ep.observations[:20])
     assert exceeded  # the raw scripted actions do leave [-1, 1], so clipping matters
     # the same seed gives the same noise; another seed does not
-    again = data.collect_task("mt10", task, 1, 0.3, 7)
+    again = collect.collect_task("mt10", task, 1, 0.3, 7)
     assert again["steps"] == len(eps[0].actions)
-    r = data.task_rng(7, task).normal(0.0, 0.3, 4)
-    r8 = data.task_rng(8, task).normal(0.0, 0.3, 4)
+    r = collect.task_rng(7, task).normal(0.0, 0.3, 4)
+    r8 = collect.task_rng(8, task).normal(0.0, 0.3, 4)
     assert not np.allclose(r, r8)
 
 
 def test_resume_reuse_and_worker_count_independence(cache):
     s = get_suite("mt10")
     tasks = ["reach-v3", "drawer-close-v3"]
-    did = data.collect(s, 2, 0.1, 3, tasks=tasks, progress=False)
-    first = data.read_dataset(did, s, only_success=False)
-    shard_dir = data.shard_dir(s, 2, 0.1, 3)
+    did = collect.collect(s, 2, 0.1, 3, tasks=tasks, progress=False)
+    first = store.read_dataset(did, s, only_success=False)
+    shard_dir = naming.shard_dir(s, 2, 0.1, 3)
     kept = shard_dir / "reach-v3.npz"
     mtime = kept.stat().st_mtime_ns
 
     # an existing dataset id is reused as is (no shards needed)
     (shard_dir / "drawer-close-v3.npz").unlink()
-    assert data.collect(s, 2, 0.1, 3, tasks=tasks, progress=False) == did
+    assert collect.collect(s, 2, 0.1, 3, tasks=tasks, progress=False) == did
     assert not (shard_dir / "drawer-close-v3.npz").exists()
 
     # interrupted collection: dataset gone, one shard missing -> only that task is redone
     import shutil
 
     shutil.rmtree(cache / "minari" / did)
-    data.collect(s, 2, 0.1, 3, tasks=tasks, workers=2, progress=False)  # redo with 2 workers
+    collect.collect(s, 2, 0.1, 3, tasks=tasks, workers=2, progress=False)  # redo with 2 workers
     assert kept.stat().st_mtime_ns == mtime
-    second = data.read_dataset(did, s, only_success=False)
+    second = store.read_dataset(did, s, only_success=False)
     for name in ("obs", "label", "action", "task_index", "episode_index", "variation"):
         np.testing.assert_array_equal(getattr(first, name), getattr(second, name), err_msg=name)
 
     # from scratch with 2 workers: identical to the serial run
     shutil.rmtree(cache / "minari" / did)
     shutil.rmtree(shard_dir)
-    data.collect(s, 2, 0.1, 3, tasks=tasks, workers=2, progress=False)
-    third = data.read_dataset(did, s, only_success=False)
+    collect.collect(s, 2, 0.1, 3, tasks=tasks, workers=2, progress=False)
+    third = store.read_dataset(did, s, only_success=False)
     for name in ("obs", "label", "action"):
         np.testing.assert_array_equal(getattr(first, name), getattr(third, name), err_msg=name)
     assert not list(cache.glob("minari-tmp-*"))  # temporary roots are cleaned up
 
 
 def test_dataset_ids_encode_the_setting(cache):
-    assert data.dataset_id("mt10", 40, 0.0, 0) == "tenet/mt10-e40-dart0p00-s0-v3"
-    assert data.dataset_id("mt10", 40, 0.0, 0, tasks=list(get_suite("mt10").task_names)) \
+    assert naming.dataset_id("mt10", 40, 0.0, 0) == "tenet/mt10-e40-dart0p00-s0-v3"
+    assert naming.dataset_id("mt10", 40, 0.0, 0, tasks=list(get_suite("mt10").task_names)) \
         == "tenet/mt10-e40-dart0p00-s0-v3"
-    assert data.dataset_id("ml1-pick-place", 5, 0.25, 2) == "tenet/ml1-pick-place-e5-dart0p25-s2-v1"
-    a = data.dataset_id("mt10", 40, 0.0, 0, tasks=["reach-v3", "push-v3"])
-    b = data.dataset_id("mt10", 40, 0.0, 0, tasks=["push-v3", "reach-v3"])
-    assert a == b != data.dataset_id("mt10", 40, 0.0, 0, tasks=["reach-v3"])
+    assert naming.dataset_id("ml1-pick-place", 5, 0.25, 2) == "tenet/ml1-pick-place-e5-dart0p25-s2-v1"
+    a = naming.dataset_id("mt10", 40, 0.0, 0, tasks=["reach-v3", "push-v3"])
+    b = naming.dataset_id("mt10", 40, 0.0, 0, tasks=["push-v3", "reach-v3"])
+    assert a == b != naming.dataset_id("mt10", 40, 0.0, 0, tasks=["reach-v3"])
 
 
 def test_bad_requests_raise_tenet_error(cache):
     with pytest.raises(TenetError, match="unknown suite"):
-        data.load_demos("mt5", 1, progress=False)
+        collect.load_demos("mt5", 1, progress=False)
     with pytest.raises(TenetError, match="unknown task"):
-        data.load_demos("mt10", 1, tasks=["reach-v9"], progress=False)
+        collect.load_demos("mt10", 1, tasks=["reach-v9"], progress=False)
     with pytest.raises(TenetError):
-        data.load_demos("mt10", 0, progress=False)
+        collect.load_demos("mt10", 0, progress=False)
     with pytest.raises(TenetError):
-        data.load_demos("mt10", 1, dart_sigma=-0.1, progress=False)
+        collect.load_demos("mt10", 1, dart_sigma=-0.1, progress=False)
     assert not (cache / "demos").exists()  # nothing written for a bad request
 
 
 def _cli(args, cache):
     env = dict(os.environ, TENET_CACHE=str(cache))
-    return subprocess.run([sys.executable, "-c", "from tenet.collect import main; main()", *args],
+    return subprocess.run([sys.executable, "-c", "from tenet.cli.collect import main; main()", *args],
                           capture_output=True, text=True, env=env, timeout=120)
 
 
@@ -169,15 +170,15 @@ def test_cli_collects_and_reports(cache):
 
 def test_a_task_subset_reuses_the_shards_of_a_larger_collection(cache, monkeypatch):
     s = get_suite("mt10")
-    both = data.collect(s, 1, 0.0, 4, tasks=["reach-v3", "drawer-close-v3"], progress=False)
+    both = collect.collect(s, 1, 0.0, 4, tasks=["reach-v3", "drawer-close-v3"], progress=False)
 
     def no_collection(*args, **kwargs):
         raise AssertionError("a shard that exists was collected again")
 
-    monkeypatch.setattr(data, "_collect_shards", no_collection)
-    one = data.collect(s, 1, 0.0, 4, tasks=["drawer-close-v3"], progress=False)
+    monkeypatch.setattr(collect, "_collect_shards", no_collection)
+    one = collect.collect(s, 1, 0.0, 4, tasks=["drawer-close-v3"], progress=False)
     assert one != both
-    a, b = data.read_dataset(both, s, only_success=False), data.read_dataset(one, s, only_success=False)
+    a, b = store.read_dataset(both, s, only_success=False), store.read_dataset(one, s, only_success=False)
     sel = a.task_index == s.task_names.index("drawer-close-v3")
     np.testing.assert_array_equal(a.obs[sel], b.obs)
     np.testing.assert_array_equal(a.label[sel], b.label)

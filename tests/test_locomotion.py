@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 import pytest
 
-import tenet.suites.locomotion as L
+import tenet.suites.locomotion.suites as L
 from tenet.errors import TenetError
 from tenet.suites import LEVELS, get_suite
 

@@ -12,11 +12,12 @@ import json
 import numpy as np
 import pytest
 
-from tenet import data
+from tenet.data import collect, naming, store
 from tenet.checkpoint import random_checkpoint
 from tenet.errors import TenetError
-from tenet.evaluate import achieved_velocity, heading_error, run_episode, summarize_returns, walked_heading
-from tenet.evaluate import main as eval_main
+from tenet.cli.evaluate import main as eval_main
+from tenet.evaluate import run_episode
+from tenet.suites.metrics import achieved_velocity, heading_error, summarize_returns, walked_heading
 from tenet.experts import mppi
 from tenet.suites import get_suite
 
@@ -55,13 +56,13 @@ def ckpts(tmp_path_factory):
 def test_locomotion_dataset_round_trip_keeps_every_episode(cache, short_expert):
     s = get_suite("cheetah-dir")
     assert s.metric == "return" and s.keeps_failed_episodes and not get_suite("mt10").keeps_failed_episodes
-    did = data.collect(s, 2, 0.2, 5, tasks=["dir-1"], progress=False)
+    did = collect.collect(s, 2, 0.2, 5, tasks=["dir-1"], progress=False)
     assert did.startswith("tenet/cheetah-dir-e2-dart0p20-s5-t")
-    minari = data._use_local_minari()
+    minari = store.use_local_minari()
     ds = minari.load_dataset(did)
     assert ds.storage.metadata["algorithm_name"] == "mppi+dart0.2"
     eps = list(ds.iterate_episodes())
-    shards = data._shard_episodes(data.shard_dir(s, 2, 0.2, 5) / "dir-1.npz")
+    shards = store.shard_episodes(naming.shard_dir(s, 2, 0.2, 5) / "dir-1.npz")
     assert len(eps) == len(shards) == 2
     for ep, sh in zip(eps, shards):
         np.testing.assert_array_equal(ep.observations, sh["obs"])
@@ -77,18 +78,18 @@ def test_locomotion_dataset_round_trip_keeps_every_episode(cache, short_expert):
     assert np.all(np.abs(lab) <= 1.0) and np.all(np.abs(act) <= 1.0)
     assert 0.08 < np.abs(lab - act).mean() < 0.25
     # no success anywhere, yet every episode is kept by default (the suite decides) ...
-    demos = data.load_demos(s, 2, 0.2, 5, tasks=["dir-1"], progress=False)
+    demos = collect.load_demos(s, 2, 0.2, 5, tasks=["dir-1"], progress=False)
     assert len(demos) == 12 and demos.success_rate == {"dir-1": 0.0}
     np.testing.assert_array_equal(demos.obs, np.concatenate([e.observations[:-1] for e in eps]).astype(np.float32))
     np.testing.assert_array_equal(demos.action, act)
     np.testing.assert_array_equal(demos.label, lab)
     assert demos.mean_return["dir-1"] == pytest.approx(np.mean([e.rewards.sum() for e in eps]))
     # ... and an explicit success filter still drops them all
-    assert len(data.read_dataset(did, s, only_success=True)) == 0
+    assert len(store.read_dataset(did, s, only_success=True)) == 0
 
 
 def test_collect_cli_uses_the_suite_defaults_and_reports_returns(cache, short_expert, capsys):
-    from tenet.collect import main as collect_main
+    from tenet.cli.collect import main as collect_main
 
     assert run(collect_main, ["--suite", "ant-dir", "--episodes", "1", "--tasks", "dir-000.0deg",
                               "--workers", "1", "--no-progress"]) == 0
@@ -251,7 +252,7 @@ def test_eval_plot_writes_the_velocity_figure(ckpts, tmp_path):
     ood = res["levels"]["L0"]["extrapolation"]["vel-3.5"]
     assert ood["instructed_velocity"] == 3.5 and ood["episodes"] == 2
     assert set(res["per_task"]) == {"vel-0.6", "vel-1.2"}  # the OOD cell is not in the means
-    from tenet.plot import velocity_points
+    from tenet.recipes.plot import velocity_points
 
     pts = velocity_points(res)["L0"]
     assert [p["instructed"] for p in pts] == [0.6, 1.2, 3.5] and [p["ood"] for p in pts] == [False, False, True]
@@ -276,7 +277,7 @@ def test_bad_plot_requests_fail_before_evaluating(ckpts, tmp_path, monkeypatch, 
 
 def test_train_on_a_return_suite_collects_and_scores_by_return(cache, short_expert, tmp_path):
     from tenet.checkpoint import load_checkpoint
-    from tenet.train import main as train_main
+    from tenet.cli.train import main as train_main
 
     out = tmp_path / "cheetah-dir.safetensors"
     assert run(train_main, ["--suite", "cheetah-dir", "--episodes", "1", "--steps", "4", "--eval-every", "2",
@@ -292,7 +293,7 @@ def test_train_on_a_return_suite_collects_and_scores_by_return(cache, short_expe
 
 def test_guided_rounds_collect_with_the_last_policy_and_refit(cache, short_expert, tmp_path):
     from tenet.checkpoint import load_checkpoint
-    from tenet.train import main as train_main
+    from tenet.cli.train import main as train_main
 
     out = tmp_path / "cd.safetensors"
     argv = ["--suite", "cheetah-dir", "--episodes", "1", "--steps", "3", "--eval-every", "0", "--batch-per-task", "4",
@@ -316,7 +317,7 @@ def test_guided_rounds_collect_with_the_last_policy_and_refit(cache, short_exper
 
 
 def test_guided_rounds_need_a_planning_expert(capsys):
-    from tenet.train import main as train_main
+    from tenet.cli.train import main as train_main
 
     assert run(train_main, ["--suite", "mt10", "--guided-rounds", "1"]) != 0
     err = capsys.readouterr().err.strip().splitlines()
@@ -336,7 +337,7 @@ def test_the_figure_marks_the_largest_target_the_checkpoint_was_trained_on():
 
 def test_guided_steps_lengthen_only_the_guided_fits(cache, short_expert, tmp_path):
     from tenet.checkpoint import load_checkpoint
-    from tenet.train import main as train_main
+    from tenet.cli.train import main as train_main
 
     out = tmp_path / "cd.safetensors"
     assert run(train_main, ["--suite", "cheetah-dir", "--episodes", "1", "--steps", "3", "--eval-every", "0",
@@ -349,9 +350,9 @@ def test_guided_steps_lengthen_only_the_guided_fits(cache, short_expert, tmp_pat
 
 def test_guided_iterations_reach_the_planner_and_name_the_data(cache, short_expert, tmp_path, monkeypatch):
     from tenet.checkpoint import load_checkpoint
-    from tenet.guided import guide_from_checkpoint
+    from tenet.recipes.guided import guide_from_checkpoint
     from tenet.text import load_encoder
-    from tenet.train import main as train_main
+    from tenet.cli.train import main as train_main
 
     planned = []  # prior_iterations of every guided expert built (collection runs inline: --workers 1)
     original = mppi.MPPIExpert.__init__
@@ -378,9 +379,9 @@ def test_guided_iterations_reach_the_planner_and_name_the_data(cache, short_expe
 
 def test_guided_from_continues_from_a_checkpoint_without_round_zero(cache, short_expert, tmp_path, capsys):
     from tenet.checkpoint import load_checkpoint
-    from tenet.guided import guide_from_checkpoint
+    from tenet.recipes.guided import guide_from_checkpoint
     from tenet.text import load_encoder
-    from tenet.train import main as train_main
+    from tenet.cli.train import main as train_main
 
     common = ["--suite", "cheetah-dir", "--episodes", "1", "--steps", "3", "--eval-every", "0", "--batch-per-task", "4",
               "--workers", "1", "--no-progress"]
@@ -408,7 +409,7 @@ def test_guided_from_continues_from_a_checkpoint_without_round_zero(cache, short
 def test_rotate_fits_every_heading_on_all_states_and_only_where_the_symmetry_holds(cache, short_expert, tmp_path,
                                                                                     capsys):
     from tenet.checkpoint import load_checkpoint
-    from tenet.train import main as train_main
+    from tenet.cli.train import main as train_main
 
     out = tmp_path / "ant.safetensors"
     tasks = "dir-000.0deg,dir-036.0deg,dir-072.0deg"

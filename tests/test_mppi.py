@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from tenet.errors import TenetError
+from tenet.experts import make_expert
 from tenet.experts.mppi import MPPIConfig, MPPIExpert
 from tenet.suites import get_suite
 
@@ -101,8 +102,8 @@ def test_bad_settings_are_one_line_errors():
 
 
 def test_suite_expert_is_mppi_with_suite_settings():
-    assert isinstance(get_suite("ant-dir").expert("dir-043.2deg"), MPPIExpert)
-    assert get_suite("cheetah-dir").expert("dir-1").config.samples == 96
+    assert isinstance(make_expert(get_suite("ant-dir"), "dir-043.2deg"), MPPIExpert)
+    assert make_expert(get_suite("cheetah-dir"), "dir-1").config.samples == 96
 
 
 def test_fewer_iterations_once_the_warm_start_is_good(monkeypatch):
@@ -154,7 +155,7 @@ def test_coarser_planning_model_leaves_the_env_exact():
 
 
 def test_benchmark_command_reports_cost_and_quality(capsys):
-    from tenet.experts.mppi import _main
+    from tenet.cli.mppi import _main
 
     assert _main(["--suite", "cheetah-vel", "--goal", "1.0", "--steps", "3", "--set", "samples=8",
                   "--set", "horizon=4", "--set", "sigma=0.3"]) == 0
@@ -167,7 +168,7 @@ def test_benchmark_command_reports_cost_and_quality(capsys):
 def test_held_out_quality_command(tmp_path, capsys):
     import json
 
-    from tenet.experts.mppi import _main
+    from tenet.cli.mppi import _main
 
     out = tmp_path / "q.json"
     assert _main(["--suite", "cheetah-dir", "--held-out", "1", "--steps", "3", "--set", "samples=4",

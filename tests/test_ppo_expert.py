@@ -15,12 +15,13 @@ import sys
 import numpy as np
 import pytest
 
-from tenet import data
+from tenet.data import collect, naming, store
 from tenet.errors import TenetError
-from tenet.experts.ppo import (PPOConfig, PPOExpert, load_expert, resolve_ppo_expert, save_expert,
-                               shipped_expert_path, train_ppo)
+from tenet.experts import expert_tag
+from tenet.experts.ppo import PPOExpert, load_expert, resolve_ppo_expert, save_expert, shipped_expert_path
+from tenet.experts.ppo_train import PPOConfig, train_ppo
 from tenet.suites import get_suite
-from tenet.symmetry import rotate_ant_observations
+from tenet.suites.locomotion.symmetry import rotate_ant_observations
 
 
 def random_expert(path, seed: int = 0, hidden: int = 16):
@@ -86,21 +87,21 @@ def test_train_ppo_returns_the_expert_layout_and_refuses_other_suites():
 
 def test_trainer_entry_point_writes_a_loadable_expert(tmp_path):
     out = tmp_path / "expert.safetensors"
-    cmd = [sys.executable, "-m", "tenet.experts.ppo", "--steps", "256", "--envs", "2", "--rollout-steps", "64",
+    cmd = [sys.executable, "-m", "tenet.cli.ppo", "--steps", "256", "--envs", "2", "--rollout-steps", "64",
            "--out", str(out), "--no-progress"]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     assert "wrote" in done.stdout and "held-out headings" in done.stdout
     policy = load_expert(out)
     assert policy.config["suite"] == "ant-dir" and policy.config["ppo"]["total_steps"] == 256
-    scored = subprocess.run([sys.executable, "-m", "tenet.experts.ppo", "--evaluate", str(out), "--episodes", "1"],
+    scored = subprocess.run([sys.executable, "-m", "tenet.cli.ppo", "--evaluate", str(out), "--episodes", "1"],
                             capture_output=True, text=True, timeout=300)
     assert scored.returncode == 0, scored.stderr[-2000:]
     assert "training headings (45): mean return" in scored.stdout and "held-out headings (5)" in scored.stdout
     for argv, message in ((["--steps", "10", "--out", str(tmp_path / "x")], "--steps must be at least"),
                           (["--out", str(tmp_path / "no" / "x.safetensors")], "does not exist"),
                           ([], "--out is required")):
-        bad = subprocess.run([sys.executable, "-m", "tenet.experts.ppo", *argv], capture_output=True, text=True,
+        bad = subprocess.run([sys.executable, "-m", "tenet.cli.ppo", *argv], capture_output=True, text=True,
                              timeout=120)
         assert bad.returncode == 2 and message in bad.stderr and "Traceback" not in bad.stderr
     assert not (tmp_path / "x").exists()
@@ -112,25 +113,25 @@ def test_collection_with_a_ppo_expert_is_tagged_and_labelled_by_it(tmp_path, mon
     monkeypatch.setattr(suite, "max_steps", 12)
     first, second = random_expert(tmp_path / "a.safetensors", 0), random_expert(tmp_path / "b.safetensors", 1)
     task = "dir-122.4deg" if "dir-122.4deg" in suite.train_tasks else suite.train_tasks[3]
-    did = data.collect(suite, 1, 0.0, 0, tasks=[task], progress=False, expert=str(first))
+    did = collect.collect(suite, 1, 0.0, 0, tasks=[task], progress=False, expert=str(first))
     tag = "xppo" + load_expert(first).sha256[:10]
     assert f"-{tag}-" in did
-    demos = data.read_dataset(did, suite)
+    demos = store.read_dataset(did, suite)
     expert = PPOExpert(load_expert(first), suite.goal(task))
     np.testing.assert_allclose(demos.label, np.stack([expert.act(o) for o in demos.obs]), atol=1e-6)
-    minari = data._use_local_minari()
+    minari = store.use_local_minari()
     metadata = minari.load_dataset(did).storage.metadata
     assert metadata["algorithm_name"] == tag[1:] and json.loads(metadata["description"])["expert"] == tag[1:]
-    assert data.collect(suite, 1, 0.0, 0, tasks=[task], progress=False, expert=str(second)) != did
-    assert "-x" not in data.dataset_id(suite, 1, 0.0, 0, [task])  # MPPI datasets keep their names
+    assert collect.collect(suite, 1, 0.0, 0, tasks=[task], progress=False, expert=str(second)) != did
+    assert "-x" not in naming.dataset_id(suite, 1, 0.0, 0, [task])  # MPPI datasets keep their names
 
 
 def test_an_expert_the_suite_lacks_is_refused_up_front(tmp_path):
     with pytest.raises(TenetError, match="only the mppi expert"):
-        get_suite("cheetah-dir").expert_tag("ppo")
+        expert_tag(get_suite("cheetah-dir"), "ppo")
     with pytest.raises(TenetError, match="only the metaworld-scripted expert"):
-        get_suite("mt10").expert_tag("ppo")
-    assert get_suite("ant-dir").expert_tag("") == get_suite("ant-dir").expert_tag("mppi") == ""
+        expert_tag(get_suite("mt10"), "ppo")
+    assert expert_tag(get_suite("ant-dir"), "") == expert_tag(get_suite("ant-dir"), "mppi") == ""
     for argv in (["tenet-collect", "--suite", "cheetah-vel", "--expert", "ppo"],
                  ["tenet-train", "--suite", "mt10", "--expert", "ppo", "--out", str(tmp_path / "m.safetensors")]):
         done = subprocess.run(argv, capture_output=True, text=True, timeout=120)

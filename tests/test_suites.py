@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from tenet.errors import TenetError
+from tenet.experts import make_expert
 from tenet.suites import LEVELS, SUITE_NAMES, get_suite
 from tenet.suites import metaworld as mw
 
@@ -191,7 +192,7 @@ def test_ml1_expert_sees_the_goal_the_policy_does_not():
     s = get_suite("ml1-pick-place")
     env = s.make_env("pick-place-goal-05", "train", 1)
     obs, _ = env.reset(seed=0)
-    expert = s.expert("pick-place-goal-05")
+    expert = make_expert(s, "pick-place-goal-05")
     full = expert.full_obs(obs, env)
     np.testing.assert_allclose(full[36:39], env.goal)
     assert np.all(obs[36:39] == 0.0)
@@ -223,7 +224,7 @@ def test_repaired_expert_succeeds_where_the_script_fails(suite, task, variation,
     from tenet.experts import metaworld
 
     s = get_suite(suite)
-    expert = s.expert(task)
+    expert = make_expert(s, task)
     assert isinstance(expert, getattr(metaworld, repaired))
     script = metaworld.MetaWorldExpert(task)
     env = s.make_env(task, "test", variation)
@@ -237,7 +238,7 @@ def test_repaired_expert_succeeds_where_the_script_fails(suite, task, variation,
 def test_every_other_task_keeps_its_script():
     from tenet.experts.metaworld import MetaWorldExpert
 
-    assert type(get_suite("mt10").expert("push-v3")) is MetaWorldExpert
+    assert type(make_expert(get_suite("mt10"), "push-v3")) is MetaWorldExpert
 
 
 def _final_reach_distance(env, act, seed: int, steps: int) -> float:
@@ -253,7 +254,7 @@ def test_repaired_reach_expert_ends_on_the_goal_not_at_the_radius():
     from tenet.experts.metaworld import MetaWorldExpert, ReachExpert
 
     s = get_suite("mt10")
-    expert = s.expert("reach-v3")
+    expert = make_expert(s, "reach-v3")
     assert isinstance(expert, ReachExpert)
     script = MetaWorldExpert("reach-v3")
     env = s.make_env("reach-v3", "test", 3)
@@ -274,7 +275,7 @@ def test_expert_leaves_the_observation_it_is_given_untouched(task):
         obs, _ = env.reset(seed=0)
         obs = np.asarray(obs, dtype=np.float64)
         before = obs.copy()
-        s.expert(task).act(obs, env)
+        make_expert(s, task).act(obs, env)
         np.testing.assert_array_equal(obs, before)
     finally:
         env.close()

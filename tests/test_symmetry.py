@@ -9,10 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from tenet.data import Demos
+from tenet.data.store import Demos
 from tenet.errors import TenetError
 from tenet.suites import get_suite
-from tenet.symmetry import augment_by_rotation, rotate_ant_observations
+from tenet.recipes.rotation import augment_by_rotation
+from tenet.suites.locomotion.symmetry import rotate_ant_observations
 
 
 def test_a_rotated_ant_moves_like_the_original_rotated_and_earns_the_same_reward():

@@ -7,7 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from tenet import text_probe
+from tenet.cli import text_probe as text_probe_cli
+from tenet.recipes import text_probe
 
 
 def test_heading_error_wraps_around_the_circle():
@@ -29,7 +30,7 @@ def test_ridge_recovers_a_linear_map_and_cv_prefers_little_shrinkage():
 def test_probe_on_minilm_reads_velocity_from_the_sentences(tmp_path, capsys):
     out = tmp_path / "probe.json"
     with pytest.raises(SystemExit) as exit_info:
-        text_probe.main(["--suite", "cheetah-vel", "--json", str(out)])
+        text_probe_cli.main(["--suite", "cheetah-vel", "--json", str(out)])
     assert exit_info.value.code == 0
     result = json.loads(out.read_text())
     block = result["levels"]["L0"]
@@ -48,7 +49,7 @@ def test_probe_on_minilm_reads_velocity_from_the_sentences(tmp_path, capsys):
 ])
 def test_bad_input_is_one_line_and_exit_2(argv, message, capsys):
     with pytest.raises(SystemExit) as exit_info:
-        text_probe.main(argv)
+        text_probe_cli.main(argv)
     assert exit_info.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]

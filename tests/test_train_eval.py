@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from safetensors import safe_open
 
-from tenet.evaluate import main as eval_main
-from tenet.train import main as train_main
+from tenet.cli.evaluate import main as eval_main
+from tenet.cli.train import main as train_main
 
 TINY = ["--suite", "mt10", "--tasks", "reach-v3,drawer-close-v3", "--episodes", "1", "--batch-per-task", "64",
         "--eval-every", "0", "--workers", "1", "--no-progress"]
@@ -110,7 +110,7 @@ def test_bad_eval_input_with_a_checkpoint(tiny_ckpt, argv, message, capsys):
 def test_corrupt_checkpoint_through_the_real_entry_point(tmp_path):
     bad = tmp_path / "bad.safetensors"
     bad.write_bytes(b"\x00" * 64)
-    proc = subprocess.run([sys.executable, "-m", "tenet.evaluate", "--checkpoint", str(bad)],
+    proc = subprocess.run([sys.executable, "-m", "tenet.cli.evaluate", "--checkpoint", str(bad)],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "corrupt" in proc.stderr

@@ -15,6 +15,8 @@ import warnings
 from typing import Any
 
 import numpy as np
+from metaworld.policies import ENV_POLICY_MAP
+from metaworld.policies.policy import move
 
 # `metaworld.policies.policy.move` warns on every step whose response exceeds 1 (most steps);
 # the env clips anyway and so do we, so this particular warning carries no information.
@@ -27,8 +29,6 @@ class MetaWorldExpert:
     """`act(obs, env)` -> clean expert action clipped to [-1, 1], float64 (4,)."""
 
     def __init__(self, env_name: str, goal_hidden: bool = False):
-        from metaworld.policies import ENV_POLICY_MAP
-
         self.env_name = env_name
         self.goal_hidden = goal_hidden
         self.policy = ENV_POLICY_MAP[env_name]()
@@ -55,8 +55,6 @@ class MetaWorldExpert:
         action = np.asarray(self.policy.get_action(full), dtype=np.float64)
         target = self.aim(full, env)
         if target is not None:
-            from metaworld.policies.policy import move
-
             action = action.copy()
             action[:3] = move(full[:3], to_xyz=target, p=self.GAIN)
         return action
@@ -138,6 +136,6 @@ REPAIRED = {"peg-insert-side-v3": PegInsertSideExpert, "reach-v3": ReachExpert,
             "stick-pull-v3": StickPullExpert}
 
 
-def make_expert(env_name: str, goal_hidden: bool = False) -> MetaWorldExpert:
+def scripted_expert(env_name: str, goal_hidden: bool = False) -> MetaWorldExpert:
     """The expert used for `env_name`: the scripted policy, or its repaired version."""
     return REPAIRED.get(env_name, MetaWorldExpert)(env_name, goal_hidden=goal_hidden)

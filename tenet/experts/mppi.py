@@ -19,58 +19,32 @@ is a sampling planner that uses the env's own MuJoCo model.  Each control step:
 The plan is reset whenever the env's MuJoCo time goes back to 0 (a new episode) or the env object
 changes, so one expert serves consecutive episodes.
 
-Policy-guided (`prior=` an obs -> action callable, tenet/guided.py): step 2 starts instead from the
+Policy-guided (`prior=` an obs -> action callable, tenet/recipes/guided.py): step 2 starts instead from the
 prior's own closed-loop rollout in the planning model (`prior_plan`), with `prior_iterations`
 rounds and no warm start.  The warm-started plan carries the past steps' random draws, so the
-plain expert's action is a noisy function of the state (Cheetah-Dir +1, Dec 2026: a 20-256-128-6
-MLP fitted to 16 episodes has held-out MSE 0.31 against a label variance of 0.375, i.e. the state
-explains ~18%); the guided label is a function of the state (training MSE 0.002-0.009 vs 0.019).
+plain expert's action is a noisy function of the state (on Cheetah-Dir the state explains ~18% of
+its variance, docs/notes/2026-12-cheetah.md); the guided label is a function of the state.
 
-Settings per suite are DESIGN.md §4's measured ones.  The cost is all in `rollout`
-(N x H x frame_skip x iterations physics steps per control step).
-
-Measured here (Dec 2026, one core, while a training job loaded both cores;
-DESIGN.md §4's unloaded figures are about half):
-    Cheetah-Vel 1.0 m/s, 2 it. throughout (N=64, H=20), 200 steps: 28 CPU-s; return -37.7 / -39.6
-        (seeds 0 / 1); mean velocity over the last 100 steps 0.93, over the last 20 0.87-0.89 m/s.
-    Ant-Dir 43.2 deg, 2 it. throughout (N=32, H=12), 200 steps: 52 CPU-s; return 901, no fall.
-    Tests' setting (N=32, H=15, 1 it.), 40 cheetah steps: ~1.1 CPU-s.
-Cold/warm iterations (13 Dec 2026, one episode each, 200 steps, train variation 0; machine
-loaded, ~20% steal; `python -m tenet.experts.mppi --suite S --goal G [--set field=value]`):
-    suite        goal     2 it. throughout            2 it. cold, then 1 (defaults)
-    cheetah-vel  0.6      31.1 s, -27.4, v20 0.575     17.3 s, -32.3, v20 0.607
-    cheetah-vel  1.8      27.8 s, -54.0, v20 1.817     15.1 s, -64.0, v20 1.801
-    cheetah-dir  -1       (not measured)              19.6 s, 1133
-    ant-dir      43.2     55.6 s, 974 (100 steps x2)   29.5 s, 715
-    ant-dir      216      52.4 s, 891                  30.1 s, 837
-(v20 = mean forward velocity over the last 20 steps, the evaluation's achieved velocity.)  The
-velocity tracking is kept; returns drop 10-20% (more control effort while tracking).
-Ant-Dir on the idle machine (13 Dec 2026, one episode per direction 0 / 100 / 190 / 300 deg):
-    N=32, 5 substeps (RK4, the env's own)   11.2-11.7 CPU-s, returns 781 / 491 / 821 / 568 (mean 665)
-    N=32, 4 substeps                         9.5-10.4 CPU-s, returns 193 / 778 / 734 / 736 (mean 610)
-    N=24, 4 substeps (default)               6.9-7.2 CPU-s,  returns 702 / 737 / 721 / 349 (mean 627)
-    N=24, 4 substeps, cold_steps=0           2.3-6.2 CPU-s,  675 / 253 fell / 714 / 304 fell
-Clonability (13 Dec 2026, Cheetah-Dir +1, one episode each, loaded machine): the planner's actions
-are close to bang-bang, mean |a_t - a_(t-1)| = 0.45 (default), 0.46 with 2 iterations throughout
-(return 971), 0.47 with 4 (return 1370).  Smoother sampling stalls the planner: rho 0.9 -> jitter
-0.26, return 428; rho 0.95 sigma 0.2 -> 0.07, return 56.  A planning cost on action changes
-(smooth_penalty) 0.1 / 0.3 / 1.0 -> jitter 0.43 / 0.37 / 0.02, return 865 / 757 / 13 (stalled).
+Settings per suite are the measured ones of DESIGN.md §4 (cost and quality per setting:
+docs/notes/2026-12-mppi.md).  The cost is all in `rollout` (N x H x frame_skip x iterations
+physics steps per control step).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
-from collections.abc import Callable
-from typing import Any
-
 import copy
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
 
 import mujoco
 import numpy as np
 from mujoco import rollout
 
 from tenet.errors import TenetError
-from tenet.suites.locomotion import ANT_HEALTHY_Z as _ANT_HEALTHY_Z
+from tenet.suites import get_suite
+from tenet.suites.locomotion.envs import ANT_HEALTHY_Z as _ANT_HEALTHY_Z
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS  # [time, qpos, qvel, act, plugin]
 INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "rk4": mujoco.mjtIntegrator.mjINT_RK4,
@@ -280,8 +254,6 @@ class MPPIExpert:
 
 def run_expert_episode(env: Any, expert: MPPIExpert, steps: int) -> dict[str, float]:
     """One noise-free expert episode on one core: CPU seconds, return, achieved velocity (last 20)."""
-    import time
-
     obs, _ = env.reset()
     total, velocities, t, terminated, actions = 0.0, [], 0, False, []
     started = time.process_time()
@@ -300,8 +272,6 @@ def run_expert_episode(env: Any, expert: MPPIExpert, steps: int) -> dict[str, fl
 def benchmark(suite_name: str, goal: float, steps: int = 200, variation: int = 0,
               **overrides: Any) -> dict[str, float]:
     """One expert episode at any goal (train variation `variation`)."""
-    from tenet.suites import get_suite
-
     suite = get_suite(suite_name)
     env = suite.make_goal_env(goal, "train", variation)
     return run_expert_episode(env, MPPIExpert.for_suite(suite_name, **overrides), min(steps, suite.max_steps))
@@ -311,8 +281,6 @@ def held_out_quality(suite_name: str, episodes: int, steps: int = 200,
                      **overrides: Any) -> dict[str, dict[str, float]]:
     """The expert on the suite's held-out tasks and test variations, without DART noise: the
     ceiling a cloned policy is compared with (`episodes` per task)."""
-    from tenet.suites import get_suite
-
     suite = get_suite(suite_name)
     out = {}
     for task in suite.test_tasks:
@@ -328,53 +296,3 @@ def held_out_quality(suite_name: str, episodes: int, steps: int = 200,
                      "falls": int(sum(r["fell"] for r in runs)),
                      "cpu_seconds_per_episode": float(np.mean([r["cpu_seconds"] for r in runs]))}
     return out
-
-
-def _main(argv: list[str] | None = None) -> int:
-    """python -m tenet.experts.mppi --suite ant-dir --goal 216 [--set warm_iterations=1 ...]
-    python -m tenet.experts.mppi --suite cheetah-vel --held-out 3   (expert quality on the test tasks)"""
-    import argparse
-    import json
-
-    p = argparse.ArgumentParser(prog="python -m tenet.experts.mppi", description=_main.__doc__)
-    p.add_argument("--suite", required=True, choices=sorted(SUITE_CONFIGS))
-    p.add_argument("--goal", type=float, default=None, help="m/s, +1/-1 or degrees (one episode)")
-    p.add_argument("--held-out", type=int, default=0, metavar="N",
-                   help="instead: N noise-free episodes on each held-out task (test variations)")
-    p.add_argument("--json", default=None, help="with --held-out: write the table as JSON here")
-    p.add_argument("--steps", type=int, default=200)
-    p.add_argument("--variation", type=int, default=0)
-    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override an MPPIConfig field")
-    args = p.parse_args(argv)
-    kinds = {f: type(getattr(MPPIConfig(), f)) for f in MPPIConfig.__dataclass_fields__}
-    overrides = {}
-    for item in args.set:
-        key, _, value = item.partition("=")
-        if key not in kinds:
-            raise TenetError(f"unknown MPPI setting {key!r} (one of {', '.join(kinds)})")
-        overrides[key] = kinds[key](value)
-    if (args.goal is None) == (args.held_out <= 0):
-        raise TenetError("give either --goal G (one episode) or --held-out N (episodes per held-out task)")
-    if args.held_out > 0:
-        table = held_out_quality(args.suite, args.held_out, args.steps, **overrides)
-        for task, r in table.items():
-            print(f"{args.suite} {task}: return {r['mean_return']:.1f} +- {r['std_return']:.1f}, achieved velocity "
-                  f"(x, last 20) {r['achieved_velocity']:.3f}, falls {r['falls']}, {r['cpu_seconds_per_episode']:.1f} CPU-s/ep")
-        mean = float(np.mean([r["mean_return"] for r in table.values()]))
-        print(f"{args.suite} held-out mean return {mean:.1f} ({args.held_out} episodes per task, no DART noise)")
-        if args.json:
-            with open(args.json, "w", encoding="utf-8") as f:
-                json.dump({"suite": args.suite, "episodes": args.held_out, "overrides": overrides,
-                           "mean_return": mean, "per_task": table}, f, indent=1)
-        return 0
-    res = benchmark(args.suite, args.goal, args.steps, args.variation, **overrides)
-    print(f"{args.suite} goal {args.goal:g} {overrides or 'defaults'}: {res['cpu_seconds']:.1f} CPU-s, "
-          f"{res['steps']} steps, return {res['return']:.1f}, achieved velocity (x, last 20) "
-          f"{res['achieved_velocity']:.3f}, action jitter {res['action_jitter']:.3f}{', fell' if res['fell'] else ''}")
-    return 0
-
-
-if __name__ == "__main__":
-    from tenet.cli import run_main
-
-    run_main(_main, "python -m tenet.experts.mppi")

@@ -1,4 +1,4 @@
-"""What every benchmark suite offers: task list, splits, descriptions, env factory, expert.
+"""What every benchmark suite offers: task list, splits, descriptions, env factory.
 
 A suite is data plus small adapters; training, evaluation and export only talk to this interface,
 so adding a benchmark means adding a suite module and a descriptions file.
@@ -9,23 +9,16 @@ from __future__ import annotations
 import json
 from functools import lru_cache
 from importlib import resources
-from typing import Any, Protocol
-
-import numpy as np
+from typing import Any
 
 from tenet.errors import TenetError
+from tenet.suites.metrics import summarize_returns, summarize_success
 
 LEVELS = ("l0", "l0_test", "l1", "l2")
 """Description levels: l0 = canonical training sentences, l0_test = held-out canonical phrasings,
 l1 / l2 = increasingly free paraphrases (evaluation only)."""
 
 SPLITS = ("train", "test")
-
-
-class Expert(Protocol):
-    """A scripted (or planning) expert; `env` is the suite's env, for experts that need internals."""
-
-    def act(self, obs: np.ndarray, env: Any) -> np.ndarray: ...
 
 
 @lru_cache(maxsize=None)
@@ -65,13 +58,20 @@ class Suite:
     """What evaluation reports: "success" (Meta-World: info["success"] reached within the horizon;
     datasets keep successful episodes) or "return" (locomotion: no success signal, so datasets keep
     every episode and evaluation reports returns)."""
-    tracks_velocity: bool = False
-    """Cheetah-Vel: evaluation also reports the achieved forward velocity against the instructed one."""
+    goal_quantity: str | None = None
+    """The number a task's sentence carries when its goal is one: "velocity" (m/s, Cheetah-Vel) or
+    "heading" (degrees, Ant-Dir); evaluation then reports how well it was followed (`summarize`)
+    and the text probe reads it off the embedding."""
     yaw_symmetric: bool = False
     """Ant-Dir: each task is a heading on a flat floor, so a state rotated about the vertical is as
-    good for the rotated heading (tenet-train --rotate, tenet/symmetry.py)."""
+    good for the rotated heading (tenet-train --rotate, suites/locomotion/symmetry.py)."""
     expert_name: str = "metaworld-scripted"
-    """Recorded as the Minari dataset's algorithm name."""
+    """The suite's default expert (tenet/experts: make_expert), recorded as the Minari dataset's
+    algorithm name."""
+    obs_table: dict[str, str] = {}
+    """Observation index -> meaning, for the generated header's manual (empty: no table)."""
+    act_table: dict[str, str] = {}
+    """Action index -> meaning."""
     default_episodes: int = 40
     """Expert episodes per task when a collection does not say (tenet-collect)."""
     default_dart: float = 0.0
@@ -128,15 +128,21 @@ class Suite:
     def n_variations(self, task: str, split: str) -> int:
         raise NotImplementedError
 
-    def expert(self, task: str) -> Expert:
-        raise NotImplementedError
+    # -- evaluation hooks (evaluate.py) ------------------------------------------------------
+    def rollout_options(self) -> dict[str, Any]:
+        """Extra arguments of evaluate.run_episode: what to record per episode for `summarize`."""
+        return {}
 
-    def expert_tag(self, expert: str) -> str:
-        """The dataset-name tag of a chosen expert: "" for the default one ("" or `expert_name`);
-        a TenetError for an expert this suite does not offer."""
-        if expert in ("", self.expert_name):
-            return ""
-        raise TenetError(f"suite {self.name} has only the {self.expert_name} expert (got --expert {expert!r})")
+    def instructed(self, task: str, sentence: str | None = None) -> float | None:
+        """The number a task's sentences ask for (None: the goal is no number).  For a free-form
+        `sentence` evaluated on `task`, the number it names where it names one."""
+        return None
+
+    def summarize(self, episodes: list[dict], task: str, instructed: float | None = None) -> dict:
+        """The metrics of one (level, task) cell of evaluation; `instructed` as from `instructed`."""
+        if self.metric == "return":
+            return summarize_returns(episodes)
+        return summarize_success(episodes)
 
     # -- helpers ----------------------------------------------------------------------------
     def describe(self) -> dict[str, Any]:

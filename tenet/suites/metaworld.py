@@ -37,13 +37,18 @@ import os
 import pickle
 import tempfile
 from functools import lru_cache
+from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+import metaworld
+import metaworld.env_dict as env_dict
 import numpy as np
+from metaworld.types import Task
 
 from tenet.errors import TenetError
+from tenet.paths import cache_dir
 from tenet.suites.base import Suite, load_descriptions
 
 OBS_TABLE = {
@@ -79,8 +84,6 @@ _SPLIT_SEED = {"train": TRAIN_SEED, "test": TEST_SEED}
 
 
 def _mw_version() -> str:
-    from importlib.metadata import version
-
     return version("metaworld")
 
 
@@ -99,8 +102,6 @@ def _write_npy_atomic(path: Path, array: np.ndarray) -> None:
 @lru_cache(maxsize=None)
 def rand_vecs(env_name: str, seed: int) -> np.ndarray:
     """The 50 goal variations (rand_vecs) Meta-World's MT1(env_name, seed) would use, (50, k)."""
-    from tenet.data import cache_dir
-
     path = cache_dir() / "metaworld" / f"randvec-{env_name}-s{seed}-mw{_mw_version()}.npy"
     if path.exists():
         try:
@@ -115,15 +116,11 @@ def rand_vecs(env_name: str, seed: int) -> np.ndarray:
 
 
 def _build_rand_vecs(env_name: str, seed: int) -> np.ndarray:
-    import metaworld
-
     bench = metaworld.MT1(env_name, seed=seed)
     return np.stack([pickle.loads(t.data)["rand_vec"] for t in bench.train_tasks]).astype(np.float64)
 
 
 def _env_classes() -> dict[str, type]:
-    import metaworld.env_dict as env_dict
-
     return env_dict.ALL_V3_ENVIRONMENTS
 
 
@@ -136,8 +133,6 @@ def _make_raw_env(env_name: str, rand_vec: np.ndarray, goal_hidden: bool):
 
 
 def _set_rand_vec(raw: Any, env_name: str, rand_vec: np.ndarray, goal_hidden: bool) -> None:
-    from metaworld.types import Task
-
     data = dict(rand_vec=np.asarray(rand_vec, dtype=np.float64), env_cls=type(raw),
                 partially_observable=goal_hidden)
     raw.set_task(Task(env_name=env_name, data=pickle.dumps(data)))
@@ -219,6 +214,8 @@ class MetaWorldSuite(Suite):
     post_success_steps = 20
     dataset_version = 1
     goal_hidden = False
+    obs_table = OBS_TABLE
+    act_table = ACT_TABLE
 
     def env_name(self, task: str) -> str:
         raise NotImplementedError
@@ -238,12 +235,6 @@ class MetaWorldSuite(Suite):
         name = self.env_name(task)
         raw = _make_raw_env(name, self.rand_vec(task, split, variation), self.goal_hidden)
         return MetaWorldTaskEnv(raw, self, task, split, variation, name, self.goal_hidden, self.max_steps)
-
-    def expert(self, task: str):
-        from tenet.experts.metaworld import make_expert
-
-        self.check_task(task)
-        return make_expert(self.env_name(task), goal_hidden=self.goal_hidden)
 
 
 class MTSuite(MetaWorldSuite):
@@ -277,6 +268,16 @@ class MTSuite(MetaWorldSuite):
         except KeyError:
             raise TenetError(f"metaworld.json has no {level!r} descriptions for {task}") from None
         return list(texts)
+
+
+class MT10Suite(MTSuite):
+    def __init__(self):
+        super().__init__("mt10", mt_task_names("mt10"))
+
+
+class MT50Suite(MTSuite):
+    def __init__(self):
+        super().__init__("mt50", mt_task_names("mt50"))
 
 
 def _fmt_cm(metres: float) -> str:
@@ -337,6 +338,4 @@ class ML1PickPlaceSuite(MetaWorldSuite):
 
 
 def mt_task_names(which: str) -> list[str]:
-    import metaworld.env_dict as env_dict
-
     return list({"mt10": env_dict.MT10_V3, "mt50": env_dict.MT50_V3}[which].keys())

@@ -10,42 +10,36 @@ summary reports expert success per task, or mean return per task for return-only
 
 from __future__ import annotations
 
-import argparse
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from tenet.cli import run_main
+from tenet.cli.options import option, parse
+from tenet.data.collect import collect
+from tenet.data.store import Demos, read_dataset
+from tenet.suites import SUITE_NAMES, get_suite
 
 PROG = "tenet-collect"
 
 
-def _parser() -> argparse.ArgumentParser:
-    from tenet.suites import SUITE_NAMES
-
-    p = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
-    p.add_argument("--suite", default="mt10", help=f"one of {', '.join(SUITE_NAMES)} (default mt10)")
-    p.add_argument("--episodes", type=int, default=None,
-                   help="episodes per task (default: the suite's, 40 Meta-World, 20 locomotion)")
-    p.add_argument("--dart", type=float, default=None,
-                   help="std of the Gaussian noise added to executed actions; labels stay clean "
-                        "(default: the suite's, 0 Meta-World, 0.2 locomotion)")
-    p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
-    p.add_argument("--workers", type=int, default=2, help="processes, one task per job (default 2)")
-    p.add_argument("--tasks", default=None,
-                   help="comma-separated task subset (default: the suite's training tasks)")
-    p.add_argument("--expert", default="",
-                   help="demonstrator: the suite's own by default (Meta-World scripted, locomotion MPPI); "
-                        "ant-dir also takes 'ppo' (the shipped PPO expert) or a PPO expert file")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    return p
+@dataclass
+class CollectArgs:
+    suite: str = option("mt10", f"one of {', '.join(SUITE_NAMES)} (default mt10)")
+    episodes: int | None = option(None, "episodes per task (default: the suite's, 40 Meta-World, 20 locomotion)")
+    dart: float | None = option(None, "std of the Gaussian noise added to executed actions; labels stay clean "
+                                      "(default: the suite's, 0 Meta-World, 0.2 locomotion)")
+    seed: int = option(0, "noise seed (default 0)")
+    workers: int = option(2, "processes, one task per job (default 2)")
+    tasks: str | None = option(None, "comma-separated task subset (default: the suite's training tasks)")
+    expert: str = option("", "demonstrator: the suite's own by default (Meta-World scripted, locomotion MPPI); "
+                             "ant-dir also takes 'ppo' (the shipped PPO expert) or a PPO expert file")
+    no_progress: bool = option(False, "no progress bar", action="store_true")
 
 
 def _main(argv: list[str] | None) -> int:
-    args = _parser().parse_args(argv)
-    from tenet.data import collect, read_dataset
-    from tenet.suites import get_suite
-
+    args = parse(CollectArgs, argv, PROG, __doc__.splitlines()[0])
     suite = get_suite(args.suite)
     tasks = None
     if args.tasks is not None:
@@ -76,7 +70,7 @@ def _main(argv: list[str] | None) -> int:
     return 0
 
 
-def _report_returns(did: str, demos, max_steps: int, seconds: float) -> None:
+def _report_returns(did: str, demos: Demos, max_steps: int, seconds: float) -> None:
     """Return-only suites: every episode is kept; the expert's quality is its mean return."""
     n_eps = len(np.unique(demos.episode_index))
     print(f"dataset {did}")

@@ -7,25 +7,30 @@ conditioned on the same embedding must tell the held-out targets apart from the 
 The ridge weight is chosen by leave-one-goal-out cross-validation on the training goals, never on
 the held-out ones.
 
-    python -m tenet.text_probe --suite cheetah-vel [--encoder DIR] [--levels L0,L1,L2]
+    python -m tenet.cli.text_probe --suite cheetah-vel [--encoder DIR] [--levels L0,L1,L2]
 """
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 
 from tenet.errors import TenetError
-from tenet.evaluate import LEVELS, parse_levels, write_json
+from tenet.evaluate import LEVELS
+from tenet.suites import SUITE_NAMES, get_suite, suite_class
+from tenet.text import load_encoder
 
 PROG = "tenet-text-probe"
 RIDGES = (1e-4, 1e-3, 1e-2, 1e-1, 1.0)
-PROBED_SUITES = ("cheetah-vel", "ant-dir")  # the suites whose goal is a continuous number
+PROBED_QUANTITIES = ("velocity", "heading")  # goals that are a continuous number
+PROBED_SUITES = tuple(n for n in SUITE_NAMES if suite_class(n).goal_quantity in PROBED_QUANTITIES)
+
+
+def _quantity(suite_name: str) -> str | None:
+    return suite_class(suite_name).goal_quantity if suite_name in SUITE_NAMES else None
 
 
 def check_probed_suite(suite_name: str) -> None:
-    if suite_name not in PROBED_SUITES:
+    if _quantity(suite_name) not in PROBED_QUANTITIES:
         raise TenetError(f"the text probe needs a suite with a continuous goal ({', '.join(PROBED_SUITES)}), "
                          f"not {suite_name}")
 
@@ -33,7 +38,7 @@ def check_probed_suite(suite_name: str) -> None:
 def goal_targets(suite_name: str, goals: np.ndarray) -> np.ndarray:
     """What the readout predicts: velocity (n, 1), or a direction as (cos, sin) (n, 2)."""
     check_probed_suite(suite_name)
-    if suite_name == "cheetah-vel":
+    if _quantity(suite_name) == "velocity":
         return goals[:, None]
     rad = np.deg2rad(goals)
     return np.stack([np.cos(rad), np.sin(rad)], axis=1)
@@ -41,7 +46,7 @@ def goal_targets(suite_name: str, goals: np.ndarray) -> np.ndarray:
 
 def read_out(suite_name: str, predicted: np.ndarray) -> np.ndarray:
     """The goal a prediction stands for: m/s, or a heading in degrees [0, 360)."""
-    if suite_name == "cheetah-vel":
+    if _quantity(suite_name) == "velocity":
         return predicted[:, 0]
     return np.rad2deg(np.arctan2(predicted[:, 1], predicted[:, 0])) % 360.0
 
@@ -49,7 +54,7 @@ def read_out(suite_name: str, predicted: np.ndarray) -> np.ndarray:
 def goal_error(suite_name: str, predicted: np.ndarray, goals: np.ndarray) -> np.ndarray:
     """|predicted - instructed| in the goal's unit: m/s, or degrees of heading."""
     difference = read_out(suite_name, predicted) - goals
-    if suite_name == "cheetah-vel":
+    if _quantity(suite_name) == "velocity":
         return np.abs(difference)
     return np.abs((difference + 180.0) % 360.0 - 180.0)
 
@@ -81,9 +86,6 @@ def choose_ridge(suite_name: str, x: np.ndarray, goals: np.ndarray) -> tuple[flo
 
 
 def probe(suite_name: str, encoder_name: str, levels: list[str]) -> dict:
-    from tenet.suites import get_suite
-    from tenet.text import load_encoder
-
     suite = get_suite(suite_name)
     check_probed_suite(suite.name)  # before the encoder loads
     encoder = load_encoder(encoder_name)
@@ -115,7 +117,7 @@ def probe(suite_name: str, encoder_name: str, levels: list[str]) -> dict:
 
 
 def report(result: dict) -> str:
-    unit = "m/s" if result["suite"] == "cheetah-vel" else "deg"
+    unit = "m/s" if _quantity(result["suite"]) == "velocity" else "deg"
     lines = [f"{PROG}: {result['suite']}, encoder {result['encoder']}; ridge {result['ridge']:g} chosen by "
              f"leave-one-goal-out CV on the training sentences (CV error {result['cv_error'][result['ridge']]:.3f} "
              f"{unit}; train error {result['train_error']:.3f} {unit})"]
@@ -125,27 +127,3 @@ def report(result: dict) -> str:
             lines.append(f"     {task:16s} {v['instructed']:9.3f}   {v['read_out_mean']:12.3f}   {v['error']:14.3f}")
         lines.append(f"     mean error {block['mean_error']:.3f} {unit} (over the held-out sentences of each goal)")
     return "\n".join(lines)
-
-
-def main(argv: list[str] | None = None) -> None:
-    from tenet.cli import run_main
-
-    def body(argv: list[str] | None) -> int:
-        p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
-        p.add_argument("--suite", default="cheetah-vel", help="cheetah-vel or ant-dir (default: cheetah-vel)")
-        p.add_argument("--encoder", default="minilm", help="'minilm' or a local Hugging Face model directory")
-        p.add_argument("--levels", default="L0", help="held-out description levels, e.g. L0,L1,L2 (default: L0)")
-        p.add_argument("--json", default=None, help="also write the result as JSON to this path")
-        a = p.parse_args(argv)
-        result = probe(a.suite, a.encoder, parse_levels(a.levels))
-        print(report(result))
-        if a.json:
-            write_json(a.json, result)
-            print(f"{PROG}: wrote {a.json}")
-        return 0
-
-    run_main(body, PROG, argv)
-
-
-if __name__ == "__main__":
-    main()

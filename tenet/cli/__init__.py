@@ -1,0 +1,42 @@
+"""The console scripts (one module each) and their shared plumbing: one-line errors, exit code 2,
+no tracebacks.  This package's own import stays light: a command checks its arguments before it
+imports torch, transformers or MuJoCo."""
+
+from __future__ import annotations
+
+import sys
+from typing import Callable, NoReturn
+
+from tenet.errors import TenetError
+
+
+def warn(prog: str, message: str) -> None:
+    """Print a one-line warning to stderr (used for truncation, extrapolation, ...)."""
+    print(f"{prog}: warning: {message}", file=sys.stderr, flush=True)
+
+
+def limit_threads(threads: int = 1) -> None:
+    """tenet.runtime.limit_threads, imported here only when called (it imports torch)."""
+    from tenet.runtime import limit_threads as limit  # the CLI boundary: torch after the arguments
+
+    limit(threads)
+
+
+def keep_freed_memory() -> bool:
+    """tenet.runtime.keep_freed_memory (imported when called, as limit_threads)."""
+    from tenet.runtime import keep_freed_memory as keep  # the CLI boundary: torch after the arguments
+
+    return keep()
+
+
+def run_main(main: Callable[[list[str] | None], int | None], prog: str, argv: list[str] | None = None) -> NoReturn:
+    """Run a CLI body; a TenetError becomes `prog: error: msg` and exit 2, Ctrl-C exit 130."""
+    try:
+        code = main(argv)
+    except TenetError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr, flush=True)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr, flush=True)
+        sys.exit(130)
+    sys.exit(int(code or 0))

@@ -1,0 +1,271 @@
+"""Expert demonstrations: collect (cached, resumable, optionally DART-noised) into the store.
+
+Collection runs each task's expert for `episodes_per_task` episodes (episode k of a task uses
+train variation k mod n_variations), stopping `suite.post_success_steps` steps after the first
+success (Meta-World: 20, so the demos show what to do at the goal), at the env's own termination
+(a fallen ant) or after max_steps. Which episodes training keeps is the suite's call: success
+suites (Meta-World) keep successful ones, return suites (locomotion, `suite.metric == "return"`)
+keep every episode (`only_success=None`, the default, asks the suite). DART:
+the executed action is clip(label + N(0, sigma^2), -1, 1) from a per-task seeded RNG, while the
+stored label stays the clean expert action clipped to [-1, 1].  Storage and its layout: store.py.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import queue
+import time
+import zlib
+from contextlib import ExitStack
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from tenet.data.naming import dataset_id, resolve_tasks, shard_dir
+from tenet.data.store import SHARD_FORMAT, Demos, assemble, dataset_path, read_dataset, use_local_minari, write_npz_atomic
+from tenet.errors import TenetError
+from tenet.experts import expert_tag as suite_expert_tag
+from tenet.experts import make_expert
+from tenet.suites import as_suite, get_suite
+
+
+def _check_args(episodes_per_task: int, dart_sigma: float) -> None:
+    if int(episodes_per_task) < 1:
+        raise TenetError(f"episodes per task must be >= 1 (got {episodes_per_task})")
+    if not (0.0 <= float(dart_sigma) < 10.0) or not np.isfinite(dart_sigma):
+        raise TenetError(f"dart sigma must be in [0, 10) (got {dart_sigma})")
+
+
+def task_rng(seed: int, task: str) -> np.random.Generator:
+    """Per-task RNG: the same noise whatever the worker count or the task subset."""
+    return np.random.default_rng([int(seed), zlib.crc32(task.encode())])
+
+
+def run_episode(env, expert, rng: np.random.Generator | None, dart_sigma: float, max_steps: int,
+                reset_seed: int | None = None, post_success_steps: int = 0) -> dict[str, np.ndarray]:
+    """One expert episode until `post_success_steps` after the first success, or max_steps.
+
+    The steps after the first success show the policy what to do right at the goal (evaluation
+    stops at the first success, but a policy that arrives slightly off needs those states).
+    Arrays in the Minari layout above."""
+    obs, _ = env.reset(seed=reset_seed)
+    observations, labels, actions, rewards, successes = [obs], [], [], [], [0.0]
+    terminated = truncated = False
+    first_success: int | None = None
+    while True:
+        label = expert.act(obs, env)  # clean, clipped
+        labels.append(label)
+        if terminated or truncated:
+            break
+        if dart_sigma > 0.0:
+            assert rng is not None
+            executed = np.clip(label + rng.normal(0.0, dart_sigma, size=label.shape), -1.0, 1.0)
+        else:
+            executed = label
+        executed = executed.astype(np.float32)
+        obs, reward, env_terminated, truncated, info = env.step(executed)
+        success = float(info.get("success", 0.0))  # locomotion has returns, no success
+        if success > 0.0 and first_success is None:
+            first_success = len(actions)
+        done_after_success = first_success is not None and len(actions) - first_success >= post_success_steps
+        terminated = bool(env_terminated) or done_after_success  # a fallen ant ends its episode too
+        truncated = bool(truncated) and not terminated
+        observations.append(obs)
+        actions.append(executed)
+        rewards.append(reward)
+        successes.append(success)
+    n = len(actions)
+    term = np.zeros(n, bool)
+    trunc = np.zeros(n, bool)
+    term[-1], trunc[-1] = terminated, truncated
+    return {
+        "obs": np.asarray(observations, np.float64),
+        "label": np.asarray(labels, np.float32),
+        "action": np.asarray(actions, np.float32).reshape(n, -1),
+        "reward": np.asarray(rewards, np.float64),
+        "success": np.asarray(successes, np.float64),
+        "terminated": term,
+        "truncated": trunc,
+    }
+
+
+def collect_task(suite_name: str, task: str, episodes: int, dart_sigma: float, seed: int,
+                 shard: str | Path | None = None, prior=None, prior_iterations: int = 1,
+                 expert_choice: str = "", on_episode=None) -> dict[str, Any]:
+    """Collect one task's episodes (in a worker or inline); writes `shard` if given; `prior`
+    (obs -> action, picklable) guides the expert (locomotion's policy-guided MPPI) with
+    `prior_iterations` planner iterations per step; `expert_choice` names an expert other than the
+    suite's default (Ant-Dir: "ppo" or a PPO expert file)."""
+    suite = get_suite(suite_name)
+    expert = make_expert(suite, task, expert_choice, prior=prior, prior_iterations=prior_iterations)
+    rng = task_rng(seed, task)
+    n_var = suite.n_variations(task, "train")
+    env = suite.make_env(task, "train", 0)
+    eps: list[dict[str, np.ndarray]] = []
+    variations: list[int] = []
+    t0 = time.perf_counter()
+    for k in range(episodes):
+        v = k % n_var
+        if v != env.variation:
+            env.set_variation(v)
+        ep = run_episode(env, expert, rng, dart_sigma, suite.max_steps, reset_seed=int(seed) * 100003 + k,
+                         post_success_steps=suite.post_success_steps)
+        eps.append(ep)
+        variations.append(v)
+        if on_episode is not None:
+            on_episode(task, bool(ep["success"].max() > 0))
+    env.close()
+    seconds = time.perf_counter() - t0
+    arrays: dict[str, np.ndarray] = {
+        "format": np.asarray(SHARD_FORMAT),
+        "obs_len": np.asarray([len(e["obs"]) for e in eps], np.int64),
+        "variation": np.asarray(variations, np.int64),
+        "seconds": np.asarray(seconds),
+    }
+    for key in ("obs", "label", "action", "reward", "success", "terminated", "truncated"):
+        arrays[key] = np.concatenate([e[key] for e in eps])
+    if shard is not None:
+        write_npz_atomic(Path(shard), arrays)
+    steps = int(arrays["obs_len"].sum() - len(eps))
+    ok = float(np.mean([e["success"].max() > 0 for e in eps]))
+    ret = float(np.mean([e["reward"].sum() for e in eps]))
+    return {"task": task, "success": ok, "mean_return": ret, "steps": steps, "seconds": seconds}
+
+
+def _collect_job(args: tuple) -> dict[str, Any]:
+    """Worker side: one task; each finished episode is reported on the queue (for the bar)."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    *job, queue = args
+    report = None if queue is None else (lambda task, ok: queue.put(task))
+    return collect_task(*job, on_episode=report)
+
+
+@dataclass(frozen=True)
+class Guide:
+    """Per-task policies that steer the expert during collection (tenet/guided.py builds them).
+
+    tag names the guided dataset: a hash of the policies' parameters, so the same policies find
+    their cached data again and different ones never reuse it."""
+
+    tag: str
+    priors: dict[str, Any]  # task -> picklable obs -> action
+    iterations: int = 1  # planner iterations per guided step (part of the tag when not 1)
+
+
+def collect(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: int = 0,
+            tasks: list[str] | None = None, workers: int = 1, progress: bool = True,
+            guide: Guide | None = None, expert: str = "") -> str:
+    """Make sure the dataset exists (collect missing shards, assemble); return its Minari id.
+    `expert`: "" for the suite's default expert, else one the suite offers (`tenet.experts.expert_tag`)."""
+    s = as_suite(suite)
+    _check_args(episodes_per_task, dart_sigma)
+    chosen = resolve_tasks(s, tasks)
+    tag = guide.tag if guide is not None else ""
+    expert_tag = suite_expert_tag(s, expert)
+    if expert_tag and guide is not None:
+        raise TenetError(f"policy-guided collection steers the {s.expert_name} expert, not {expert!r}")
+    unguided = [] if guide is None else [t for t in chosen if t not in guide.priors]
+    if unguided:
+        raise TenetError(f"the guide has no policy for {', '.join(unguided)}")
+    did = dataset_id(s, episodes_per_task, dart_sigma, seed, chosen, tag, expert_tag)
+    minari = use_local_minari()
+    if dataset_path(did).exists():
+        return did
+    shards = shard_dir(s, episodes_per_task, dart_sigma, seed, tag, expert_tag)  # versioned, like the dataset
+    missing = [t for t in chosen if not (shards / f"{t}.npz").exists()]
+    if missing:
+        _collect_shards(s.name, missing, episodes_per_task, float(dart_sigma), int(seed), shards,
+                        workers, progress, total_tasks=len(chosen),
+                        guide=guide, expert=expert if expert_tag else "")
+    assemble(minari, s, did, chosen, shards, episodes_per_task, dart_sigma, seed, tag, expert_tag)
+    return did
+
+
+def _collect_shards(suite_name: str, tasks: list[str], episodes: int, sigma: float, seed: int,
+                    shards: Path, workers: int, progress: bool, total_tasks: int,
+                    guide: Guide | None = None, expert: str = "") -> None:
+    by_return = get_suite(suite_name).metric == "return"
+    # The bar counts episodes (its ETA is episodes left / observed rate); the postfix shows the
+    # last finished task's success rate, or its mean return for return-only suites.
+    bar = tqdm(total=len(tasks) * episodes, unit="ep", disable=not progress, dynamic_ncols=True,
+               desc=f"{suite_name} demos ({total_tasks - len(tasks)}/{total_tasks} tasks cached)")
+    done: dict[str, float] = {}
+
+    def postfix(res: dict[str, Any]) -> None:
+        value = res["mean_return"] if by_return else res["success"]
+        done[res["task"]] = value
+        mean = np.mean(list(done.values()))
+        if by_return:
+            bar.set_postfix_str(f"{res['task']} return {value:.1f}, mean {mean:.1f}")
+        else:
+            bar.set_postfix_str(f"{res['task']} {value:.2f}, mean {mean:.3f}")
+
+    jobs = [(suite_name, t, episodes, sigma, seed, str(shards / f"{t}.npz"),
+             None if guide is None else guide.priors[t], 1 if guide is None else guide.iterations, expert)
+            for t in tasks]
+    try:
+        if workers <= 1 or len(jobs) == 1:
+            for job in jobs:
+                postfix(collect_task(*job, on_episode=lambda task, ok: bar.update(1)))
+        else:
+            _collect_parallel(jobs, workers, progress, bar, postfix)
+    finally:
+        bar.close()
+
+
+def _collect_parallel(jobs: list[tuple], workers: int, progress: bool, bar, postfix) -> None:
+    """One task per job on a pool of spawned workers; episodes tick the bar as they finish.
+
+    spawn: a clean interpreter per worker (forking a process that holds MuJoCo / torch state is
+    fragile); results do not depend on the worker count (per-task RNGs).  A locomotion task is
+    minutes of MPPI, so workers report every episode through a queue, not just every task.
+    """
+    ctx = mp.get_context("spawn")
+    with ExitStack() as stack:
+        q = stack.enter_context(ctx.Manager()).Queue() if progress else None
+        pool = stack.enter_context(ctx.Pool(min(workers, len(jobs))))
+        finished: list[dict[str, Any]] = []  # appended by the pool's result thread
+        handles = [pool.apply_async(_collect_job, ((*job, q),), callback=finished.append) for job in jobs]
+        shown = 0
+        while shown < len(jobs):
+            _drain(q, bar, timeout=0.5)
+            while shown < len(finished):
+                postfix(finished[shown])
+                shown += 1
+            for h in handles:
+                if h.ready() and not h.successful():
+                    h.get()  # re-raises the worker's exception here
+        _drain(q, bar, timeout=0.0)
+        bar.update(bar.total - bar.n)  # without a queue (no progress) nothing ticked
+
+
+def _drain(q, bar, timeout: float) -> None:
+    """Tick the bar once per episode reported on the queue, waiting up to `timeout` for the first."""
+    if q is None:
+        time.sleep(timeout)
+        return
+    n = 0
+    try:
+        q.get(timeout=timeout) if timeout > 0 else q.get_nowait()
+        n = 1
+        while True:
+            q.get_nowait()
+            n += 1
+    except queue.Empty:
+        pass
+    if n:
+        bar.update(n)
+
+
+def load_demos(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: int = 0,
+               tasks: list[str] | None = None, workers: int = 1, progress: bool = True,
+               only_success: bool | None = None, guide: Guide | None = None, expert: str = "") -> Demos:
+    """Collect if missing (cached, resumable), then load; `only_success=None`: the suite decides
+    (successful episodes only for success suites, every episode for return-only suites)."""
+    s = as_suite(suite)
+    did = collect(s, episodes_per_task, dart_sigma, seed, tasks, workers, progress, guide, expert)
+    return read_dataset(did, s, only_success=only_success)
