@@ -5,7 +5,7 @@
 #   ctest --test-dir build --output-on-failure
 #
 # Without TENET_POLICY_HEADER only the kernel tests build. With it, also
-#   libtenet_policy.so   the header behind a plain C ABI (what tenet.codegen.cpolicy loads)
+#   libtenet_policy.so   the header behind a plain C ABI (what tenet.codegen.host loads)
 #   tenet_policy_bench   the policy called in a C loop: `tenet_policy_bench [calls [repeats]]`
 # and ctest checks that header: NaN/Inf observations give finite actions in [-1, 1], and -O2
 # and -O3 builds give bit-identical actions.

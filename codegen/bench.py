@@ -12,7 +12,10 @@ observations, which only changes the scales, not the speed).
 
 `tenet-bench mcu`: per firmware target and precision, flash (.text + .rodata), RAM (.data + .bss +
 stack) and instructions per inference counted by QEMU (not cycles), from the real ELF images built
-by firmware_examples/ (tools/mcu_report.py).
+from a source checkout's firmware_examples/ (tenet.codegen.mcu; --firmware-dir says where).
+
+Heavy modules (torch, the exporter's instantiate, the dataset) are imported once the command
+line has been parsed and checked.
 """
 
 from __future__ import annotations
@@ -27,40 +30,65 @@ import subprocess
 import tempfile
 import time
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
+from tenet.cli import limit_threads, options, run_main
+from tenet.cli.options import option
+from tenet.codegen import host, mcu, quantize
+from tenet.codegen.cli import check_output, load_calibration, quantize_all, write_atomic
+from tenet.codegen.emit_c import render_header
 from tenet.errors import TenetError
+from tenet.suites import get_suite
 
 PROG = "tenet-bench"
 DEFAULT_SENTENCE = "pick the puck and place it"
 
 
+@dataclass
+class HzOptions:
+    """tenet-bench hz."""
+
+    checkpoint: str = option("mt50", "shipped checkpoint name or path (default mt50)")
+    encoder: str | None = option(None, "local directory of the checkpoint's encoder")
+    sentence: str = option(DEFAULT_SENTENCE, f"task sentence (default: {DEFAULT_SENTENCE!r})")
+    calls: int = option(2000, "calls per timed repeat for Python backends (default 2000)")
+    repeats: int = option(15, "timed repeats per backend; the median is reported")
+    sim_steps: int = option(1000, "MuJoCo steps for the closed-loop figures (0: skip)")
+    json: str | None = option(None, "write all results to this JSON file")
+
+
+@dataclass
+class McuOptions:
+    """tenet-bench mcu."""
+
+    header: str | None = option(None, "a tenet-export header (its name must be tenet_policy)", group="what")
+    sentence: str | None = option(None, f"export this sentence (default: {DEFAULT_SENTENCE!r})", group="what")
+    precision: str | None = option(None, "with --sentence: one precision (default: both)", choices=("f32", "int8"))
+    checkpoint: str = option("mt50", "with --sentence: checkpoint name or path (default mt50)")
+    encoder: str | None = option(None, "local directory of the checkpoint's encoder")
+    calibration: str | None = option(None, "int8: calibration observations", metavar="OBS.npy")
+    targets: str | None = option(None, "comma-separated firmware targets (default: all)")
+    build: str | None = option(None, "build directory (default: build/firmware-bench)")
+    firmware_dir: str | None = option(
+        None, "the firmware_examples/ folder of a source checkout (default: ./firmware_examples)", metavar="DIR")
+    json: str | None = option(None, "write all results to this JSON file")
+
+
+COMMANDS = {
+    "hz": (HzOptions, "inference calls per second on this machine, every backend side by side"),
+    "mcu": (McuOptions, "flash, RAM and instructions per inference on the firmware targets (QEMU)"),
+}
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=PROG, description="Benchmarks of exported TeNet policies.")
     sub = p.add_subparsers(dest="command", required=True)
-    hz = sub.add_parser("hz", help="inference calls per second on this machine, every backend side by side")
-    hz.add_argument("--checkpoint", default="mt50", help="shipped checkpoint name or path (default mt50)")
-    hz.add_argument("--encoder", default=None, help="local directory of the checkpoint's encoder")
-    hz.add_argument("--sentence", default=DEFAULT_SENTENCE, help=f"task sentence (default: {DEFAULT_SENTENCE!r})")
-    hz.add_argument("--calls", type=int, default=2000, help="calls per timed repeat for Python backends (default 2000)")
-    hz.add_argument("--repeats", type=int, default=15, help="timed repeats per backend; the median is reported")
-    hz.add_argument("--sim-steps", type=int, default=1000, help="MuJoCo steps for the closed-loop figures (0: skip)")
-    hz.add_argument("--json", default=None, help="write all results to this JSON file")
-    mcu = sub.add_parser("mcu", help="flash, RAM and instructions per inference on the firmware targets (QEMU)")
-    what = mcu.add_mutually_exclusive_group()
-    what.add_argument("--header", default=None, help="a tenet-export header (its name must be tenet_policy)")
-    what.add_argument("--sentence", default=None, help=f"export this sentence (default: {DEFAULT_SENTENCE!r})")
-    mcu.add_argument("--precision", default=None, choices=("f32", "int8"),
-                     help="with --sentence: one precision (default: both)")
-    mcu.add_argument("--checkpoint", default="mt50", help="with --sentence: checkpoint name or path (default mt50)")
-    mcu.add_argument("--encoder", default=None, help="local directory of the checkpoint's encoder")
-    mcu.add_argument("--calibration", default=None, metavar="OBS.npy", help="int8: calibration observations")
-    mcu.add_argument("--targets", default=None, help="comma-separated firmware targets (default: all)")
-    mcu.add_argument("--build", default=None, help="build directory (default: build/firmware-bench)")
-    mcu.add_argument("--json", default=None, help="write all results to this JSON file")
+    for name, (cls, summary) in COMMANDS.items():
+        options.add_options(sub.add_parser(name, help=summary), cls)
     return p
 
 
@@ -113,14 +141,10 @@ def closed_loop(policy_fn: Callable[[np.ndarray], np.ndarray], env, steps: int, 
     return {"hz_policy_and_sim": with_policy, "hz_sim_only": sim_only, "steps": steps}
 
 
-def hz(args) -> dict:
-    from tenet.cli import limit_threads
-
+def hz(args: HzOptions) -> dict:
     limit_threads(1)
     import torch
 
-    from tenet.codegen import cpolicy
-    from tenet.codegen.emit_c import render_header
     from tenet.codegen.emit_onnx import onnx_bytes, ort_session
     from tenet.codegen.instantiate import instantiate, load
 
@@ -136,13 +160,13 @@ def hz(args) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         header = Path(tmp) / "tenet_policy.h"
         header.write_text(render_header(policy, filename=header.name, command=f"{PROG} hz"), encoding="utf-8")
-        bench_exe = cpolicy.build(header, "bench")
-        cpol = cpolicy.load_header(header)
+        bench_exe = host.build(header, "bench")
+        cpol = host.load_header(header)
         header8 = Path(tmp) / "tenet_policy_int8.h"
         header8.write_text(render_header(q, filename=header8.name, command=f"{PROG} hz", precision="int8"),
                            encoding="utf-8")
-        bench8_exe = cpolicy.build(header8, "bench")
-        cpol8 = cpolicy.load_header(header8)
+        bench8_exe = host.build(header8, "bench")
+        cpol8 = host.load_header(header8)
 
     rows: dict[str, dict] = {}
     # short windows (~5 ms) and many of them: the median shrugs off the odd preemption
@@ -199,7 +223,7 @@ def hz(args) -> dict:
             "weight_bytes": 4 * spec.param_count, "nearest_task": policy.nearest.task,
         },
         "machine": {"cpu": _cpu_name(), "python": platform.python_version(), "torch": torch.__version__,
-                    "compiler_flags": " ".join(cpolicy.HOST_FLAGS), "cores": os.cpu_count()},
+                    "compiler_flags": " ".join(host.HOST_FLAGS), "cores": os.cpu_count()},
         "rows": rows,
         "two_cores": c_two_cores(bench_exe, c_calls, c_rep),
         "int8": _int8_summary(policy, q, cpol, cpol8, calibration_note, obs_table),
@@ -211,10 +235,10 @@ def hz(args) -> dict:
 
 def _quantized(policy, fallback_obs: np.ndarray):
     """int8 policy for the Hz table: the export's own calibration, else the synthetic table."""
-    from tenet.codegen import quantize
+    from tenet.codegen.calibration import quantize_policy
 
     try:
-        q = quantize.quantize_policy(policy)
+        q = quantize_policy(policy)
         return q, q.calibration
     except TenetError as exc:
         note = f"{len(fallback_obs)} synthetic observations ({exc})"
@@ -223,10 +247,10 @@ def _quantized(policy, fallback_obs: np.ndarray):
 
 def _int8_summary(policy, q, cpol, cpol8, note: str, obs_table: np.ndarray) -> dict:
     """int8 vs float32 actions of the two compiled headers, on real states where available."""
-    from tenet.codegen import quantize
+    from tenet.codegen.calibration import calibration_observations
 
     try:
-        real, where = quantize.calibration_observations(policy)
+        real, where = calibration_observations(policy)
     except TenetError:
         real, where = obs_table, "the synthetic benchmark observations"
     d = np.abs(cpol8.batch(real) - cpol.batch(real))
@@ -235,8 +259,6 @@ def _int8_summary(policy, q, cpol, cpol8, note: str, obs_table: np.ndarray) -> d
 
 
 def _closed_loop_all(policy, cpol, tp, steps: int) -> dict:
-    from tenet.suites import get_suite
-
     suite = get_suite(policy.suite)
     task = policy.nearest.task if policy.nearest.task in suite.task_names else suite.task_names[0]
     env = suite.make_env(task, "test", 0)
@@ -287,22 +309,7 @@ def format_table(result: dict) -> str:
 # ------------------------------------------------------------------------------------------------
 # tenet-bench mcu
 
-def _firmware_tools():
-    """firmware_examples/tools/mcu_report.py (standard library only), from the source checkout."""
-    import sys
-
-    tools = Path(__file__).resolve().parents[1] / "firmware_examples" / "tools"
-    if not (tools / "mcu_report.py").is_file():
-        raise TenetError(f"firmware examples not found at {tools} (tenet-bench mcu needs the source checkout)")
-    if str(tools) not in sys.path:
-        sys.path.insert(0, str(tools))
-    import mcu_report  # noqa: E402
-    import tenet_fw  # noqa: E402
-
-    return mcu_report, tenet_fw
-
-
-def _mcu_headers(args, tmp: Path) -> list[tuple[str, Path]]:
+def _mcu_headers(args: McuOptions, tmp: Path) -> list[tuple[str, Path]]:
     """(precision label, header path) pairs to measure."""
     if args.header is not None:
         header = Path(args.header)
@@ -310,18 +317,12 @@ def _mcu_headers(args, tmp: Path) -> list[tuple[str, Path]]:
             raise TenetError(f"no such header: {header}")
         if args.precision is not None:
             raise TenetError("--precision goes with --sentence (a header has its own precision)")
-        from tenet.codegen.cpolicy import header_kind
-
-        prefix, bank = header_kind(header.read_text(encoding="utf-8"))
+        prefix, bank = host.header_kind(header.read_text(encoding="utf-8"))
         if prefix != "tenet_policy" or bank:
             raise TenetError(f"the firmware examples run a plain header named tenet_policy (this one is "
                              f"{'a bank ' if bank else ''}'{prefix}'): export it without --name")
         return [("header", header.resolve())]
-    from tenet.cli import limit_threads
-
     limit_threads(1)
-    from tenet.codegen.cli import load_calibration
-    from tenet.codegen.emit_c import render_header
     from tenet.codegen.instantiate import instantiate, load
 
     sentence = args.sentence or DEFAULT_SENTENCE
@@ -331,26 +332,23 @@ def _mcu_headers(args, tmp: Path) -> list[tuple[str, Path]]:
     out = []
     for precision in ([args.precision] if args.precision else ["f32", "int8"]):
         path = tmp / f"tenet_policy_{precision}.h"
-        path.write_text(render_header(policy, filename="tenet_policy.h", command=f"{PROG} mcu",
-                                      precision=precision, calibration=calibration if precision == "int8" else None),
+        unit = quantize_all([policy], calibration)[0] if precision == "int8" else policy
+        path.write_text(render_header(unit, filename="tenet_policy.h", command=f"{PROG} mcu", precision=precision),
                         encoding="utf-8")
         out.append((precision, path))
     return out
 
 
-def mcu(args) -> dict:
-    mcu_report, tenet_fw = _firmware_tools()
-    targets = [t for t in (args.targets or ",".join(tenet_fw.TARGETS)).split(",") if t]
-    unknown = [t for t in targets if t not in tenet_fw.TARGETS]
-    if unknown:
-        raise TenetError(f"unknown target {', '.join(unknown)} (choose from {', '.join(tenet_fw.TARGETS)})")
-    build_root = Path(args.build or Path(tenet_fw.REPO_ROOT) / "build" / "firmware-bench").resolve()
+def run_mcu(args: McuOptions) -> dict:
+    fw_dir = mcu.firmware_dir(args.firmware_dir)
+    targets = mcu.check_targets([t for t in (args.targets or ",".join(mcu.TARGETS)).split(",") if t])
+    build_root = Path(args.build or mcu.default_build(fw_dir, "firmware-bench")).resolve()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for label, header in _mcu_headers(args, Path(tmp)):
             try:
-                results = mcu_report.measure(str(header), targets, str(build_root / label))
-            except tenet_fw.FirmwareError as exc:
+                results = mcu.measure(fw_dir, str(header), targets, str(build_root / label))
+            except mcu.FirmwareError as exc:
                 raise TenetError(str(exc).splitlines()[0] if "missing" in str(exc) else str(exc)) from None
             for r in results:
                 r["policy_header"] = str(header) if label == "header" else f"tenet-export ({label})"
@@ -381,36 +379,29 @@ def format_mcu(result: dict) -> str:
 
 
 def _write_json(path: str, result: dict) -> None:
-    from tenet.codegen.cli import check_output, write_atomic
-
     out = check_output(Path(path))
     write_atomic(out, (json.dumps(result, indent=2, sort_keys=False) + "\n").encode())
     print(f"wrote {out}")
 
 
 def _main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    if args.command == "mcu":
-        result = mcu(args)
+    namespace = build_parser().parse_args(argv)
+    cls = COMMANDS[namespace.command][0]
+    args = options.from_namespace(cls, namespace)
+    if isinstance(args, McuOptions):
+        result = run_mcu(args)
         print(format_mcu(result))
-        if args.json:
-            _write_json(args.json, result)
-        return 0 if all(r["ok"] for r in result["targets"]) else 1
-    if args.command == "hz":
+        code = 0 if all(r["ok"] for r in result["targets"]) else 1
+    else:
         result = hz(args)
         print(format_table(result))
-        if args.json:
-            from tenet.codegen.cli import check_output, write_atomic
-
-            out = check_output(Path(args.json))
-            write_atomic(out, (json.dumps(result, indent=2, sort_keys=False) + "\n").encode())
-            print(f"wrote {out}")
-    return 0
+        code = 0
+    if args.json:
+        _write_json(args.json, result)
+    return code
 
 
 def main(argv: list[str] | None = None) -> None:
-    from tenet.cli import run_main
-
     run_main(_main, PROG, argv)
 
 

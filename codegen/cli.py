@@ -1,8 +1,9 @@
 """`tenet-export SENTENCE [SENTENCE...] -o OUT`: a sentence -> a C header (or ONNX model) of its
 policy; several sentences (each one quoted argument) -> one policy-bank header.
 
-Heavy modules (torch, transformers) are imported only after the arguments and the output path
-have been checked, so a mistake is reported at once, and nothing simulator-related is imported.
+Heavy modules (torch, transformers: `instantiate`, `emit_onnx`) are imported only after the
+arguments and the output path have been checked, so a mistake is reported at once; the dataset
+modules (`calibration`) only where int8 calibration needs the instructed task's expert states.
 """
 
 from __future__ import annotations
@@ -12,8 +13,16 @@ import os
 import shlex
 import sys
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
+from tenet.cli import limit_threads, options, run_main, warn
+from tenet.cli.options import option
+from tenet.codegen.emit_c import bank_weight_bytes, check_name, render_bank, render_header
+from tenet.codegen.quantize import QuantizedPolicy, quantize_supplied
+from tenet.codegen.sentence import EXTRAPOLATION_COSINE, normalise_sentence
 from tenet.errors import TenetError
 
 PROG = "tenet-export"
@@ -21,29 +30,34 @@ FORMATS = ("c", "onnx")
 _SUFFIX_FORMAT = {".h": "c", ".hpp": "c", ".onnx": "onnx"}
 
 
+@dataclass
+class ExportOptions:
+    """tenet-export's command line."""
+
+    sentence: list[str] = option(
+        help="the task in words, one quoted argument per sentence; several sentences give a policy bank",
+        positional=True, nargs="+")
+    output: str = option(help="output file (.h for C, .onnx for ONNX)", flags=("-o", "--output"), required=True)
+    checkpoint: str = option("mt50", "shipped checkpoint name or a path (default: mt50)")
+    encoder: str | None = option(
+        None, "local directory of the checkpoint's text encoder, if it lives elsewhere than recorded")
+    precision: str = option("f32", "weight precision (default f32)", choices=("f32", "int8"))
+    calibration: str | None = option(
+        None, "int8: observations (n, obs_dim) to calibrate the activation scales on, instead of the instructed "
+              "task's expert states from the local dataset", metavar="OBS.npy")
+    name: str = option("tenet_policy", "C prefix: NAME_act(), NAME_OBS_DIM, ... (default tenet_policy)")
+    format: str | None = option(None, "output format (default: from the -o suffix)", choices=FORMATS)
+    quiet: bool = option(False, "print only warnings and errors", flags=("-q", "--quiet"), action="store_true")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog=PROG,
-        description="Turn a task sentence into a dependency-free C99 header (or ONNX model) of its policy.",
+    return options.build_parser(
+        ExportOptions, PROG,
+        "Turn a task sentence into a dependency-free C99 header (or ONNX model) of its policy.",
         epilog='examples: tenet-export "pick the puck and place it" -o policy.h\n'
                '          tenet-export "open the drawer" "close the drawer" -o bank.h   (a policy bank)',
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("sentence", nargs="+",
-                   help="the task in words, one quoted argument per sentence; several sentences give a policy bank")
-    p.add_argument("-o", "--output", required=True, help="output file (.h for C, .onnx for ONNX)")
-    p.add_argument("--checkpoint", default="mt50", help="shipped checkpoint name or a path (default: mt50)")
-    p.add_argument("--encoder", default=None,
-                   help="local directory of the checkpoint's text encoder, if it lives elsewhere than recorded")
-    p.add_argument("--precision", default="f32", choices=("f32", "int8"), help="weight precision (default f32)")
-    p.add_argument("--calibration", default=None, metavar="OBS.npy",
-                   help="int8: observations (n, obs_dim) to calibrate the activation scales on, instead of "
-                        "the instructed task's expert states from the local dataset")
-    p.add_argument("--name", default="tenet_policy",
-                   help="C prefix: NAME_act(), NAME_OBS_DIM, ... (default tenet_policy)")
-    p.add_argument("--format", default=None, choices=FORMATS, help="output format (default: from the -o suffix)")
-    p.add_argument("-q", "--quiet", action="store_true", help="print only warnings and errors")
-    return p
 
 
 def resolve_format(output: Path, fmt: str | None) -> str:
@@ -98,8 +112,6 @@ def write_atomic(path: Path, data: bytes) -> None:
 def parse_sentences(args: list[str]) -> list[str]:
     """Each positional argument is one sentence. Several one-word arguments are almost surely an
     unquoted sentence; a bank may not repeat a sentence."""
-    from tenet.codegen.instantiate import normalise_sentence
-
     sentences = [normalise_sentence(a) for a in args]
     if len(sentences) > 1 and all(len(s.split()) == 1 for s in sentences):
         raise TenetError(f'several one-word sentences: did you forget the quotes? (e.g. "{" ".join(sentences)}")')
@@ -111,12 +123,10 @@ def parse_sentences(args: list[str]) -> list[str]:
     return sentences
 
 
-def load_calibration(path: str | None):
+def load_calibration(path: str | None) -> np.ndarray | None:
     """--calibration FILE.npy -> float32 (n, obs_dim) array (shape checked against the policy later)."""
     if path is None:
         return None
-    import numpy as np
-
     try:
         obs = np.load(path, allow_pickle=False)
     except (OSError, ValueError) as exc:
@@ -126,11 +136,18 @@ def load_calibration(path: str | None):
     return obs.astype(np.float32)
 
 
-def export(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    from tenet.codegen.emit_c import check_name
-    from tenet.codegen.instantiate import EXTRAPOLATION_COSINE
+def quantize_all(policies: list, calibration: np.ndarray | None) -> list[QuantizedPolicy]:
+    """int8: each policy quantised on the given observations, else on its instructed task's
+    expert states (only then are the dataset and simulator modules imported)."""
+    if calibration is not None:
+        return [quantize_supplied(p, calibration) for p in policies]
+    from tenet.codegen.calibration import quantize_policy
 
+    return [quantize_policy(p) for p in policies]
+
+
+def export(argv: list[str] | None = None) -> int:
+    args = options.from_namespace(ExportOptions, build_parser().parse_args(argv))
     sentences = parse_sentences(args.sentence)
     bank = len(sentences) > 1
     name = check_name(args.name)
@@ -145,34 +162,27 @@ def export(argv: list[str] | None = None) -> int:
     calibration = load_calibration(args.calibration)
     command = shlex.join([PROG, *(argv if argv is not None else sys.argv[1:])])
 
-    from tenet.cli import limit_threads, warn
-
     limit_threads(1)
     from tenet.codegen import instantiate as inst
+    from tenet.codegen.emit_onnx import onnx_bytes
 
     ckpt = inst.load(args.checkpoint)
     policies = [inst.instantiate(ckpt, s, encoder=args.encoder, prog=PROG) for s in sentences]
     notes: list[str] = []
     if fmt == "c":
-        from tenet.codegen import emit_c
-
         units = policies
         if args.precision == "int8":
-            from tenet.codegen.quantize import quantize_policy
-
-            units = [quantize_policy(p, calibration) for p in policies]
+            units = quantize_all(policies, calibration)
             notes = [q.calibration for q in units]
         if bank:
-            text = emit_c.render_bank(units, name=name, filename=output.name, command=command,
+            text = render_bank(units, name=name, filename=output.name, command=command,
                                       precision=args.precision)
         else:
-            text = emit_c.render_header(units[0], name=name, filename=output.name, command=command,
+            text = render_header(units[0], name=name, filename=output.name, command=command,
                                         precision=args.precision)
         data = text.encode("utf-8")
-        nbytes = emit_c.bank_weight_bytes(policies, args.precision)
+        nbytes = bank_weight_bytes(policies, args.precision)
     else:
-        from tenet.codegen.emit_onnx import onnx_bytes
-
         data = onnx_bytes(policies[0], command=command)
         nbytes = 4 * policies[0].param_count
     write_atomic(output, data)
@@ -201,8 +211,6 @@ def export(argv: list[str] | None = None) -> int:
 
 
 def export_main(argv: list[str] | None = None) -> None:
-    from tenet.cli import run_main
-
     run_main(export, PROG, argv)
 
 

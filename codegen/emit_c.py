@@ -5,8 +5,9 @@ and handed to `templates/policy_<precision>.h.j2` as one flat context. The kerne
 from `runtime_c/` (the code ctest checks) with their `tenet_` prefix renamed to the header's
 private prefix, so headers with different names coexist in one translation unit.
 
-Precisions are a table (`_EMITTERS`): float32 is here; int8 plugs in as another entry whose
-context builder lives in `codegen/quantize.py`.
+Precisions are a table (`_EMITTERS`): every template context is built here, float32, int8
+(from a quantize.QuantizedPolicy: quantize computes the integers, this module lays them out) and
+the policy bank of either.
 """
 
 from __future__ import annotations
@@ -15,11 +16,18 @@ import keyword
 import re
 from functools import lru_cache
 from importlib import resources
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
+import jinja2
 import numpy as np
 
+from tenet.codegen import quantize
+from tenet.codegen.quantize import QuantizedPolicy, concrete_policy
 from tenet.errors import TenetError
+from tenet.suites import suite_class
+
+if TYPE_CHECKING:  # for annotations only: instantiate imports torch, rendering needs numpy alone
+    from tenet.codegen.instantiate import ConcretePolicy
 
 GENERATOR_VERSION = "1"  # bump when the emitted C changes for the same inputs
 DEFAULT_NAME = "tenet_policy"
@@ -103,9 +111,7 @@ def comment_text(text: str) -> str:
     return text.replace("*/", "* /").replace("/*", "/ *")
 
 
-def _env():
-    import jinja2
-
+def _env() -> jinja2.Environment:
     return jinja2.Environment(
         loader=jinja2.PackageLoader("tenet.codegen", "templates"),
         undefined=jinja2.StrictUndefined,
@@ -122,16 +128,13 @@ def _template(name: str):
 
 
 def io_tables(suite: str) -> tuple[list[str], list[str]]:
-    """Index -> meaning rows for the header's manual, if the suite module provides them."""
+    """Index -> meaning rows for the header's manual, from the suite's own tables (empty for a
+    suite without them, or one this install does not know)."""
     try:
-        from tenet.suites import metaworld as mw
-    except ImportError:  # pragma: no cover
+        cls = suite_class(suite)
+    except TenetError:
         return [], []
-    if suite not in ("mt10", "mt50", "ml1-pick-place"):
-        return [], []
-    obs = getattr(mw, "OBS_TABLE", None) or getattr(mw, "OBS_NAMES", None)
-    act = getattr(mw, "ACT_TABLE", None) or getattr(mw, "ACT_NAMES", None)
-    return _rows(obs), _rows(act)
+    return _rows(cls.obs_table), _rows(cls.act_table)
 
 
 def _rows(table) -> list[str]:
@@ -144,7 +147,17 @@ def _rows(table) -> list[str]:
     return [comment_text(f"{k:>7}  {v}") for k, v in items]
 
 
-def common_context(policy, *, name: str, filename: str, command: str, precision: str) -> dict:
+def sentence_context(policy: ConcretePolicy) -> dict:
+    """The comment lines that say which sentence a weight set is for (per header, per bank entry)."""
+    return {
+        "sentence_comment": comment_text(f'"{policy.sentence}"'),
+        "nearest_task": comment_text(policy.nearest.task),
+        "nearest_text_comment": comment_text(f'"{policy.nearest.text}"'),
+        "similarity": f"{policy.nearest.cosine:.3f}",
+    }
+
+
+def common_context(policy: ConcretePolicy, *, name: str, filename: str, command: str, precision: str) -> dict:
     """Provenance and layout fields shared by every precision."""
     spec = policy.spec
     sizes = [spec.obs_dim, *spec.hidden, spec.act_dim]
@@ -180,10 +193,7 @@ def common_context(policy, *, name: str, filename: str, command: str, precision:
         "PREFIX": name.upper(),
         "filename": comment_text(filename),
         "generator": f"tenet-export (tenet.codegen generator {GENERATOR_VERSION})",
-        "sentence_comment": comment_text(f'"{policy.sentence}"'),
-        "nearest_task": comment_text(policy.nearest.task),
-        "nearest_text_comment": comment_text(f'"{policy.nearest.text}"'),
-        "similarity": f"{policy.nearest.cosine:.3f}",
+        **sentence_context(policy),
         "checkpoint_name": comment_text(policy.checkpoint_path.name),
         "checkpoint_sha256": policy.checkpoint_sha256,
         "encoder": comment_text(policy.encoder),
@@ -207,7 +217,7 @@ def common_context(policy, *, name: str, filename: str, command: str, precision:
     }
 
 
-def _context_f32(policy, ctx: dict) -> dict:
+def _context_f32(policy: ConcretePolicy, ctx: dict) -> dict:
     """Float32: input-major weights (in, out) so the dense kernel's inner loop runs over outputs."""
     weight_bytes = 4 * policy.param_count
     normaliser_bytes = 4 * 2 * policy.spec.obs_dim
@@ -215,56 +225,68 @@ def _context_f32(policy, ctx: dict) -> dict:
         w_in_major = np.ascontiguousarray(np.asarray(w, dtype=np.float32).T)  # (in, out)
         layer["weights"] = c_array(w_in_major, row=w_in_major.shape[1], row_label="in")
         layer["bias"] = c_array(b)
-    ctx.update(
-        template_name="policy_f32.h.j2",
-        kernel_file="tenet_f32.h",
-        kernels=kernels_for("tenet_f32.h", ctx["prefix"]),
-        precision_title="float32",
-        precision_text="float32 weights and arithmetic (IEEE-754 binary32)",
-        weight_bytes=weight_bytes,
-        normaliser_bytes=normaliser_bytes,
-        const_bytes=weight_bytes + normaliser_bytes,
-        obs_mean=c_array(policy.obs_mean),
-        obs_std=c_array(policy.obs_std),
-    )
+    _precision_context(ctx, "policy_f32.h.j2", "tenet_f32.h", "float32",
+                       "float32 weights and arithmetic (IEEE-754 binary32)", weight_bytes, normaliser_bytes)
+    ctx.update(obs_mean=c_array(policy.obs_mean), obs_std=c_array(policy.obs_std))
     return ctx
 
 
-def _context_int8(policy, ctx: dict) -> dict:
-    try:
-        from tenet.codegen import quantize  # provided by the int8 issue
-    except ImportError:
-        raise TenetError("int8 export is not implemented yet (use --precision f32)") from None
-    return quantize.header_context(policy, ctx)
+def _precision_context(ctx: dict, template_name: str, kernel_file: str, title: str, text: str,
+                       weight_bytes: int, normaliser_bytes: int) -> None:
+    """The fields every precision sets: its template, its kernels (renamed) and its byte counts."""
+    ctx.update(
+        template_name=template_name,
+        kernel_file=kernel_file,
+        kernels=kernels_for(kernel_file, ctx["prefix"]),
+        precision_title=title,
+        precision_text=text,
+        weight_bytes=weight_bytes,
+        normaliser_bytes=normaliser_bytes,
+        const_bytes=weight_bytes + normaliser_bytes,
+    )
 
 
-_EMITTERS: dict[str, Callable[[object, dict], dict]] = {"f32": _context_f32, "int8": _context_int8}
+def _context_int8(q: QuantizedPolicy, ctx: dict) -> dict:
+    return int8_context([q], ctx)
+
+
+_EMITTERS: dict[str, Callable[..., dict]] = {"f32": _context_f32, "int8": _context_int8}
 PRECISIONS = tuple(_EMITTERS)
 
 
-def weight_bytes(policy, precision: str = "f32") -> int:
+def as_quantized(policy: ConcretePolicy | QuantizedPolicy, calibration: np.ndarray | None) -> QuantizedPolicy:
+    """int8 needs a QuantizedPolicy: the given one, or `policy` quantised on `calibration`.
+
+    Without either the header cannot be written here: the instructed task's expert states come
+    from tenet.codegen.calibration.quantize_policy (which reads datasets; this module does not)."""
+    if isinstance(policy, QuantizedPolicy):
+        return policy
+    if calibration is None:
+        raise TenetError("int8 needs calibration observations or a quantised policy "
+                         "(tenet.codegen.calibration.quantize_policy uses the instructed task's expert states)")
+    return quantize.quantize_supplied(policy, calibration)
+
+
+def weight_bytes(policy: ConcretePolicy, precision: str = "f32") -> int:
     """Bytes of weights the header stores for this precision (f32: 4 per parameter)."""
     if precision == "f32":
         return 4 * policy.param_count
-    from tenet.codegen import quantize
-
     return quantize.weight_bytes(policy)
 
 
-def render_header(policy, *, name: str = DEFAULT_NAME, filename: str = "policy.h", command: str = "",
-                  precision: str = "f32", calibration: np.ndarray | None = None) -> str:
+def render_header(policy: ConcretePolicy | QuantizedPolicy, *, name: str = DEFAULT_NAME, filename: str = "policy.h",
+                  command: str = "", precision: str = "f32", calibration: np.ndarray | None = None) -> str:
     """The header text for one concrete policy; deterministic for equal inputs.
 
-    int8 only: `calibration` (n, obs_dim) observations for the activation scales; None takes the
-    instructed task's expert states (quantize.calibration_observations). `policy` may also be a
-    ready quantize.QuantizedPolicy."""
+    int8: `policy` a ready quantize.QuantizedPolicy, or a ConcretePolicy and `calibration` (n,
+    obs_dim) observations for the activation scales (see as_quantized)."""
     check_name(name)
     if precision not in _EMITTERS:
         raise TenetError(f"unknown precision {precision!r} (choose from {', '.join(PRECISIONS)})")
-    base = getattr(policy, "policy", policy)  # a QuantizedPolicy carries its ConcretePolicy
-    ctx = common_context(base, name=name, filename=filename, command=command, precision=precision)
+    ctx = common_context(concrete_policy(policy), name=name, filename=filename, command=command,
+                         precision=precision)
     if precision == "int8":
-        ctx["calibration"] = calibration
+        policy = as_quantized(policy, calibration)
     ctx = _EMITTERS[precision](policy, ctx)
     return _template(ctx["template_name"]).render(**ctx)
 
@@ -284,50 +306,45 @@ def c_string(text: str) -> str:
     return '"' + "".join(out) + '"'
 
 
-def check_bank(policies: list) -> None:
+def check_bank(policies: list[ConcretePolicy | QuantizedPolicy]) -> None:
     """A bank needs sentences that are all different and policies of one architecture."""
     if not policies:
         raise TenetError("a policy bank needs at least one sentence")
+    bases = [concrete_policy(p) for p in policies]
     seen: dict[str, int] = {}
-    for k, p in enumerate(policies):
-        base = getattr(p, "policy", p)
+    for k, base in enumerate(bases):
         if base.sentence in seen:
             raise TenetError(f"duplicate sentence in the bank: \"{base.sentence}\" (tasks {seen[base.sentence]} and {k})")
         seen[base.sentence] = k
-    first = getattr(policies[0], "policy", policies[0])
-    for p in policies[1:]:
-        base = getattr(p, "policy", p)
+    first = bases[0]
+    for base in bases[1:]:
         if base.spec != first.spec or base.checkpoint_sha256 != first.checkpoint_sha256:
             raise TenetError("every policy of a bank must come from the same checkpoint")
 
 
-def render_bank(policies: list, *, name: str = DEFAULT_NAME, filename: str = "bank.h", command: str = "",
-                precision: str = "f32", calibrations: list | None = None) -> str:
+def render_bank(policies: list[ConcretePolicy | QuantizedPolicy], *, name: str = DEFAULT_NAME, filename: str = "bank.h",
+                command: str = "", precision: str = "f32", calibrations: list | None = None) -> str:
     """One header for several sentences: one shared kernel, one weight set per sentence,
     `<name>_act_task(task, obs, act)`, `<NAME>_TASK_COUNT` and `<name>_task_sentences[]`."""
     check_name(name)
     if precision not in _EMITTERS:
         raise TenetError(f"unknown precision {precision!r} (choose from {', '.join(PRECISIONS)})")
     check_bank(policies)
-    bases = [getattr(p, "policy", p) for p in policies]
+    bases = [concrete_policy(p) for p in policies]
     ctx = common_context(bases[0], name=name, filename=filename, command=command, precision=precision)
     ctx["bank"] = True
     ctx["sentences_c"] = [c_string(b.sentence) for b in bases]
     if precision == "int8":
-        from tenet.codegen import quantize
-
         cals = calibrations if calibrations is not None else [None] * len(policies)
         if len(cals) != len(policies):
             raise TenetError("one calibration set per bank sentence is needed")
-        qs = [p if isinstance(p, quantize.QuantizedPolicy) else quantize.quantize_policy(p, c)
-              for p, c in zip(policies, cals)]
-        ctx = quantize.int8_context(qs, ctx)
+        ctx = int8_context([as_quantized(p, c) for p, c in zip(policies, cals)], ctx)
     else:
         ctx = _bank_context_f32(bases, ctx)
     return _template(ctx["template_name"]).render(**ctx)
 
 
-def _bank_context_f32(policies: list, ctx: dict) -> dict:
+def _bank_context_f32(policies: list[ConcretePolicy], ctx: dict) -> dict:
     """Float32 bank: the single-policy layout, once per sentence."""
     ctx = _context_f32(policies[0], ctx)
     tasks = []
@@ -337,19 +354,86 @@ def _bank_context_f32(policies: list, ctx: dict) -> dict:
             w_in_major = np.ascontiguousarray(np.asarray(w, dtype=np.float32).T)  # (in, out)
             layers.append({"weights": c_array(w_in_major, row=w_in_major.shape[1], row_label="in"),
                            "bias": c_array(b)})
-        tasks.append({
-            "index": k,
-            "flayers": layers,
-            "sentence_comment": comment_text(f'"{p.sentence}"'),
-            "nearest_task": comment_text(p.nearest.task),
-            "nearest_text_comment": comment_text(f'"{p.nearest.text}"'),
-            "similarity": f"{p.nearest.cosine:.3f}",
-        })
+        tasks.append({"index": k, "flayers": layers, **sentence_context(p)})
     weight_bytes = 4 * policies[0].param_count * len(policies)
     ctx.update(template_name="policy_bank_f32.h.j2", tasks=tasks, weight_bytes=weight_bytes,
                const_bytes=weight_bytes + ctx["normaliser_bytes"])
     return ctx
 
 
-def bank_weight_bytes(policies: list, precision: str = "f32") -> int:
-    return sum(weight_bytes(getattr(p, "policy", p), precision) for p in policies)
+def bank_weight_bytes(policies: list[ConcretePolicy | QuantizedPolicy], precision: str = "f32") -> int:
+    return sum(weight_bytes(concrete_policy(p), precision) for p in policies)
+
+
+# ------------------------------------------------------------------------------------------------
+# int8 context: quantize computed the integers; here they become literals and comment lines
+
+INT8_PER_LINE = 16
+
+
+def c_int_array(values: np.ndarray, row: int | None = None, row_label: str = "out", per_line: int = INT8_PER_LINE,
+                suffix: str = "") -> str:
+    """Integer literals, `per_line` per line, with a `/* out o */` mark per row."""
+    flat = np.asarray(values).reshape(-1).astype(np.int64)
+    return c_literals([_c_int(int(v), suffix) for v in flat], row, row_label, per_line)
+
+
+def _c_int(v: int, suffix: str) -> str:
+    if v == -(2**31):
+        return "(-2147483647 - 1)"
+    return f"{v}{suffix}"
+
+
+def task_context(q: quantize.QuantizedPolicy, index: int) -> dict:
+    """Per-policy (per bank entry) literals and comment lines for policy_int8.h.j2."""
+    layers = []
+    for k, l in enumerate(q.layers):
+        d = {"weights": c_int_array(quantize.interleaved(l.w), row=quantize.ROW_ALIGN * l.n_out, row_label="group"),
+             "bias": c_int_array(l.b, per_line=8)}
+        if l.relu:
+            d["mult"] = c_int_array(l.mult, per_line=8)
+            d["shift"] = c_int_array(l.shift, per_line=16, suffix="u")
+        else:
+            d["deq"] = c_array(l.deq)
+        layers.append(d)
+    s_in = q.in_scales if q.in_scales is not None else np.array([q.layers[0].in_scale])
+    scales = [f"input {float(np.min(s_in)):.6g}..{float(np.max(s_in)):.6g} per entry (normalised units)"]
+    scales += [f"h{k} {l.out_scale:.6g}" for k, l in enumerate(q.layers) if l.relu]
+    return {
+        "index": index,
+        "in_mul": c_array(q.in_mul),
+        "qlayers": layers,
+        "calibration_comment": comment_text(q.calibration),
+        "scales_comment": comment_text("activation scales: " + ", ".join(scales)),
+        "bias_clipped": sum(l.bias_clipped for l in q.layers),
+        **sentence_context(q.policy),
+    }
+
+
+def int8_context(qs: list[quantize.QuantizedPolicy], ctx: dict) -> dict:
+    """Shared part of the single-policy and bank int8 headers."""
+    first = qs[0]
+    for layer, ql in zip(ctx["layers"], first.layers):
+        layer["row"] = ql.row
+        layer["in_row_pad"] = ql.row - ql.n_in
+    wbytes = sum(q.weight_bytes for q in qs)
+    normaliser_bytes = 4 * first.in_mean.shape[0]
+    max_row = max(l.row for l in first.layers)
+    int8_stack = sum(l.row for l in first.layers)
+    ctx.setdefault("bank", False)
+    _precision_context(ctx, "policy_int8.h.j2", "tenet_s8.h", "int8",
+                       "int8 weights and activations, int32 accumulation (post-training quantisation)", wbytes,
+                       normaliser_bytes)
+    ctx.update(
+        pad_needed=any(l["in_row_pad"] for l in ctx["layers"]),
+        weight_bytes_one=first.weight_bytes,
+        obs_mean=c_array(first.in_mean),
+        tasks=[task_context(q, i) for i, q in enumerate(qs)],
+        scratch_words=max_row // 2,
+        stack_bytes=int8_stack,
+        stack_dsp_bytes=int8_stack + 4 * (max_row // 2),
+        rounding_rule=quantize.ROUNDING_RULE,
+        calibration_episodes=quantize.CALIBRATION_EPISODES,
+        calibration_seed=quantize.CALIBRATION_SEED,
+    )
+    return ctx

@@ -10,16 +10,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from tenet.codegen.emit_c import GENERATOR_VERSION
+from tenet.codegen.instantiate import ConcretePolicy
+
 OPSET = 17
 PRODUCER = "tenet-export"
 
 
-def build_model(policy, command: str = ""):
-    """The onnx.ModelProto of one concrete policy."""
+def build_model(policy: ConcretePolicy, command: str = ""):
+    """The onnx.ModelProto of one concrete policy (onnx is imported here, on first use: it is a
+    heavy optional dependency the C path never needs)."""
     import onnx
     from onnx import TensorProto, helper, numpy_helper
-
-    from tenet.codegen.emit_c import GENERATOR_VERSION
 
     spec = policy.spec
     inits = [
@@ -91,7 +93,7 @@ def build_model(policy, command: str = ""):
     return model
 
 
-def onnx_bytes(policy, command: str = "") -> bytes:
+def onnx_bytes(policy: ConcretePolicy, command: str = "") -> bytes:
     return build_model(policy, command).SerializeToString(deterministic=True)
 
 

@@ -1,7 +1,8 @@
 """Checkpoint + sentence -> one concrete policy (PolicySpec, float32 layers, normaliser).
 
-This is the only place the exporter touches language: after `instantiate` everything downstream
-(C header, ONNX, cffi, benchmarks) sees a plain function obs -> act.
+This is the only place the exporter touches language (with `sentence`, its torch-free part): after
+`instantiate` everything downstream (C header, ONNX, cffi, benchmarks) sees a plain function
+obs -> act.
 """
 
 from __future__ import annotations
@@ -11,24 +12,15 @@ from pathlib import Path
 
 import numpy as np
 
+from tenet.checkpoint import load_checkpoint
+from tenet.codegen.sentence import EXTRAPOLATION_COSINE, Nearest, nearest_training_text, normalise_sentence
 from tenet.errors import TenetError
+from tenet.policy import PolicySpec, TorchPolicy, reference_act, unflatten
+from tenet.suites import suite_class
+from tenet.text import load_encoder
 
-# Below this cosine similarity to every training description we call the sentence an
-# extrapolation. Measured with all-MiniLM-L6-v2 against the MT50 training (l0) descriptions
-# (tests/test_export_cli.py::test_extrapolation_threshold_separates re-checks it on MT10): the
-# 1250 held-out phrasings (l0_test, l1, l2) score 0.46-0.99 (5th percentile 0.61) against their
-# nearest training description, ten unrelated sentences ("bake a chocolate cake", "what is the
-# weather today", ...) 0.13-0.33. 0.4 sits in the gap.
-EXTRAPOLATION_COSINE = 0.4
-
-
-@dataclass(frozen=True)
-class Nearest:
-    """The training description closest to the sentence (cosine similarity of unit embeddings)."""
-
-    task: str
-    text: str
-    cosine: float
+__all__ = ["EXTRAPOLATION_COSINE", "ConcretePolicy", "Nearest", "check_dimensions", "embed_sentence", "from_flat",
+           "instantiate", "load", "nearest_training_text", "normalise_sentence"]
 
 
 @dataclass(frozen=True)
@@ -36,7 +28,7 @@ class ConcretePolicy:
     """One instantiated policy: everything a backend needs, float32, plus its provenance."""
 
     sentence: str
-    spec: "PolicySpec"  # noqa: F821 - tenet.policy.PolicySpec, imported lazily
+    spec: PolicySpec
     flat: np.ndarray  # (P,) float32, tenet.policy layout: per layer W (out, in) row-major, then b
     obs_mean: np.ndarray  # (obs_dim,) float32
     obs_std: np.ndarray  # (obs_dim,) float32, > 0
@@ -51,8 +43,6 @@ class ConcretePolicy:
     @property
     def layers(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """[(W (out, in), b (out,)), ...] float32 views into `flat`."""
-        from tenet.policy import unflatten
-
         return unflatten(self.spec, self.flat)
 
     @property
@@ -65,36 +55,11 @@ class ConcretePolicy:
 
     def torch_policy(self):
         """The same policy as tenet.policy.TorchPolicy (the parity reference)."""
-        from tenet.policy import TorchPolicy
-
         return TorchPolicy(self.spec, self.flat, self.obs_mean, self.obs_std)
 
     def reference_act(self, obs: np.ndarray) -> np.ndarray:
         """Float64 numpy reference (tenet.policy.reference_act)."""
-        from tenet.policy import reference_act
-
         return reference_act(self.spec, self.flat, self.obs_mean, self.obs_std, obs)
-
-
-def normalise_sentence(words: str | list[str]) -> str:
-    """Join positional words with single spaces; an empty sentence is a user error."""
-    text = " ".join(words) if isinstance(words, (list, tuple)) else str(words)
-    text = " ".join(text.split())
-    if not text:
-        raise TenetError("the sentence is empty (give the task in words, e.g. \"pick the puck and place it\")")
-    return text
-
-
-def nearest_training_text(ckpt, embedding: np.ndarray) -> Nearest:
-    """Training description with the highest cosine similarity (embeddings are unit vectors)."""
-    train = np.asarray(ckpt.train_embeddings, dtype=np.float64)
-    if train.shape[0] == 0:
-        raise TenetError(f"checkpoint '{ckpt.path}' carries no training descriptions")
-    z = np.asarray(embedding, dtype=np.float64)
-    norms = np.linalg.norm(train, axis=1) * max(np.linalg.norm(z), 1e-12)
-    cos = (train @ z) / np.maximum(norms, 1e-12)
-    k = int(np.argmax(cos))  # first maximum: deterministic on ties
-    return Nearest(task=ckpt.train_text_tasks[k], text=ckpt.train_texts[k], cosine=float(cos[k]))
 
 
 def check_dimensions(ckpt) -> None:
@@ -109,25 +74,17 @@ def check_dimensions(ckpt) -> None:
 
 
 def _suite_dims(suite: str) -> tuple[int, int] | None:
-    """(obs_dim, act_dim) of a known suite without building its envs; None for unknown suites."""
-    if suite in ("mt10", "mt50", "ml1-pick-place"):
-        # module constants: importing tenet.suites.metaworld costs ~0.3 s and builds no env
-        from tenet.suites import metaworld as mw
-
-        return mw.OBS_DIM, mw.ACT_DIM
-    from tenet.suites import get_suite
-
+    """(obs_dim, act_dim) of a known suite from its class (no suite or env is built); None for
+    a suite this install does not know: nothing to check against."""
     try:
-        suite_obj = get_suite(suite)
+        cls = suite_class(suite)
     except TenetError:
-        return None  # a suite this install does not know: nothing to check against
-    return int(suite_obj.obs_dim), int(suite_obj.act_dim)
+        return None
+    return int(cls.obs_dim), int(cls.act_dim)
 
 
 def load(checkpoint: str | Path):
     """Load a checkpoint (shipped name or path) and check it can be exported."""
-    from tenet.checkpoint import load_checkpoint
-
     ckpt = load_checkpoint(checkpoint)
     check_dimensions(ckpt)
     return ckpt
@@ -135,8 +92,6 @@ def load(checkpoint: str | Path):
 
 def embed_sentence(ckpt, sentence: str, encoder: str | None = None, prog: str = "tenet-export") -> np.ndarray:
     """Embed with the checkpoint's encoder (or a local copy of it at `encoder`)."""
-    from tenet.text import load_encoder
-
     enc = load_encoder(encoder or ckpt.encoder, pooling=ckpt.pooling)
     z = enc.embed([sentence], prog=prog)
     if z.shape != (1, ckpt.train_embeddings.shape[1]):

@@ -29,21 +29,23 @@ Scheme (TFLM/CMSIS-NN symmetric int8, every zero point 0):
   * output: act = clip(float32(acc) * float32(s_x * s_w[o]), -1, 1).
 
 Calibration: states of the instructed task, i.e. the task of the sentence's nearest training
-description, taken from the local expert dataset `tenet.data.load_demos(suite, 10 episodes, tasks=
-[task], seed 0)` (deterministic by seed; collected and cached on first use, a few seconds).
-A caller may pass its own observations instead (`calibration=`), e.g. for a checkpoint whose
-suite has no expert.
+description, from the local expert dataset (CALIBRATION_EPISODES episodes, CALIBRATION_SEED;
+tenet.codegen.calibration fetches them). A caller may pass its own observations instead
+(`quantize_supplied`), e.g. for a checkpoint whose suite has no expert. This module is numpy only.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from tenet.errors import TenetError
+
+if TYPE_CHECKING:  # for annotations only: instantiate imports torch, this module is numpy only
+    from tenet.codegen.instantiate import ConcretePolicy
 
 CALIBRATION_EPISODES = 10  # expert episodes of the instructed task (reach-v3: ~600 states)
 CALIBRATION_SEED = 0
@@ -106,7 +108,7 @@ class QuantizedPolicy:
     """The int8 policy: input quantiser, integer layers, output dequantiser, and where the
     activation scales came from."""
 
-    policy: object  # tenet.codegen.instantiate.ConcretePolicy
+    policy: ConcretePolicy
     in_mean: np.ndarray  # (obs_dim,) float32
     in_mul: np.ndarray  # (obs_dim,) float32
     layers: list[QuantLayer]
@@ -182,53 +184,6 @@ def weight_bytes(policy) -> int:
     sizes = [spec.obs_dim, *spec.hidden, spec.act_dim]
     shapes = [(sizes[k + 1], padded(sizes[k]), k + 1 < len(sizes) - 1) for k in range(len(sizes) - 1)]
     return _weight_bytes_of(shapes, spec.obs_dim)
-
-
-# ------------------------------------------------------------------------------------------------
-# Calibration data
-
-
-@lru_cache(maxsize=16)
-def _expert_states(suite_name: str, task: str, episodes: int, seed: int) -> tuple[np.ndarray, str]:
-    from tenet.data import dataset_id, load_demos
-    from tenet.suites import get_suite
-
-    suite = get_suite(suite_name)
-    demos = load_demos(suite, episodes_per_task=episodes, tasks=[task], seed=seed, progress=False)
-    obs = np.asarray(demos.obs, dtype=np.float32)
-    if obs.shape[0] == 0:
-        raise TenetError(f"calibration data cannot be obtained: no successful expert episode of {task}")
-    did = dataset_id(suite, episodes, 0.0, seed, [task])
-    return obs, f"{obs.shape[0]} states of {episodes} expert episodes of {task} ({did}, seed {seed})"
-
-
-def calibration_observations(policy, episodes: int | None = None,
-                             seed: int | None = None) -> tuple[np.ndarray, str]:
-    """States of the instructed task (nearest training task) from the local expert dataset, and a
-    one-line description. TenetError "calibration data cannot be obtained: ..." if impossible."""
-    task = policy.nearest.task
-    episodes = CALIBRATION_EPISODES if episodes is None else episodes
-    seed = CALIBRATION_SEED if seed is None else seed
-    try:
-        from tenet.suites import get_suite
-
-        suite = get_suite(policy.suite)
-    except TenetError as exc:
-        raise TenetError(f"calibration data cannot be obtained: {exc}") from None
-    if task not in suite.task_names:
-        raise TenetError(
-            f"calibration data cannot be obtained: the nearest training task '{task}' is not a task of "
-            f"suite {policy.suite} (give observations with --calibration OBS.npy)"
-        )
-    try:
-        return _expert_states(policy.suite, task, int(episodes), int(seed))
-    except TenetError as exc:
-        msg = str(exc)
-        if not msg.startswith("calibration data cannot be obtained"):
-            msg = f"calibration data cannot be obtained: {msg}"
-        raise TenetError(msg) from None
-    except Exception as exc:  # simulator or dataset failure: one line for the user
-        raise TenetError(f"calibration data cannot be obtained: {type(exc).__name__}: {exc}") from None
 
 
 # ------------------------------------------------------------------------------------------------
@@ -372,108 +327,12 @@ def quantize(policy, calibration: np.ndarray, description: str = "given observat
                            calibration=description, n_calibration=int(calib.shape[0]), in_scales=s_in)
 
 
-def quantize_policy(policy, calibration: np.ndarray | None = None) -> QuantizedPolicy:
-    """Quantise with the instructed task's expert states, or with the given observations."""
-    if calibration is None:
-        obs, description = calibration_observations(policy)
-    else:
-        obs = np.asarray(calibration, dtype=np.float32)
-        description = f"{obs.shape[0] if obs.ndim == 2 else '?'} caller-supplied observations"
-    return quantize(policy, obs, description)
+def quantize_supplied(policy: ConcretePolicy, calibration: np.ndarray) -> QuantizedPolicy:
+    """Quantise on observations the caller supplies (the header says so)."""
+    obs = np.asarray(calibration, dtype=np.float32)
+    return quantize(policy, obs, f"{obs.shape[0] if obs.ndim == 2 else '?'} caller-supplied observations")
 
 
-# ------------------------------------------------------------------------------------------------
-# Header context (emit_c's precision table calls these)
-
-INT8_PER_LINE = 16
-
-
-def c_int_array(values: np.ndarray, row: int | None = None, row_label: str = "out", per_line: int = INT8_PER_LINE,
-                suffix: str = "") -> str:
-    """Integer literals, `per_line` per line, with a `/* out o */` mark per row."""
-    from tenet.codegen.emit_c import c_literals
-
-    flat = np.asarray(values).reshape(-1).astype(np.int64)
-    return c_literals([_c_int(int(v), suffix) for v in flat], row, row_label, per_line)
-
-
-def _c_int(v: int, suffix: str) -> str:
-    if v == -(2**31):
-        return "(-2147483647 - 1)"
-    return f"{v}{suffix}"
-
-
-def task_context(q: QuantizedPolicy, index: int) -> dict:
-    """Per-policy (per bank entry) literals and comment lines for policy_int8.h.j2."""
-    from tenet.codegen.emit_c import c_array, comment_text
-
-    layers = []
-    for k, l in enumerate(q.layers):
-        d = {"weights": c_int_array(interleaved(l.w), row=ROW_ALIGN * l.n_out, row_label="group"),
-             "bias": c_int_array(l.b, per_line=8)}
-        if l.relu:
-            d["mult"] = c_int_array(l.mult, per_line=8)
-            d["shift"] = c_int_array(l.shift, per_line=16, suffix="u")
-        else:
-            d["deq"] = c_array(l.deq)
-        layers.append(d)
-    s_in = q.in_scales if q.in_scales is not None else np.array([q.layers[0].in_scale])
-    scales = [f"input {float(np.min(s_in)):.6g}..{float(np.max(s_in)):.6g} per entry (normalised units)"]
-    scales += [f"h{k} {l.out_scale:.6g}" for k, l in enumerate(q.layers) if l.relu]
-    p = q.policy
-    return {
-        "index": index,
-        "in_mul": c_array(q.in_mul),
-        "qlayers": layers,
-        "calibration_comment": comment_text(q.calibration),
-        "scales_comment": comment_text("activation scales: " + ", ".join(scales)),
-        "bias_clipped": sum(l.bias_clipped for l in q.layers),
-        "sentence_comment": comment_text(f'"{p.sentence}"'),
-        "nearest_task": comment_text(p.nearest.task),
-        "nearest_text_comment": comment_text(f'"{p.nearest.text}"'),
-        "similarity": f"{p.nearest.cosine:.3f}",
-    }
-
-
-def header_context(policy, ctx: dict) -> dict:
-    """emit_c's int8 entry: quantise (calibration from ctx["calibration"] or the expert dataset)
-    and add every literal the template needs."""
-    calibration = ctx.pop("calibration", None)
-    q = policy if isinstance(policy, QuantizedPolicy) else quantize_policy(policy, calibration)
-    return int8_context([q], ctx)
-
-
-def int8_context(qs: list[QuantizedPolicy], ctx: dict) -> dict:
-    """Shared part of the single-policy and bank int8 headers."""
-    from tenet.codegen.emit_c import c_array, kernels_for
-
-    first = qs[0]
-    for layer, ql in zip(ctx["layers"], first.layers):
-        layer["row"] = ql.row
-        layer["in_row_pad"] = ql.row - ql.n_in
-    wbytes = sum(q.weight_bytes for q in qs)
-    normaliser_bytes = 4 * first.in_mean.shape[0]
-    max_row = max(l.row for l in first.layers)
-    int8_stack = sum(l.row for l in first.layers)
-    ctx.setdefault("bank", False)
-    ctx.update(
-        pad_needed=any(l["in_row_pad"] for l in ctx["layers"]),
-        template_name="policy_int8.h.j2",
-        kernel_file="tenet_s8.h",
-        kernels=kernels_for("tenet_s8.h", ctx["prefix"]),
-        precision_title="int8",
-        precision_text="int8 weights and activations, int32 accumulation (post-training quantisation)",
-        weight_bytes=wbytes,
-        weight_bytes_one=first.weight_bytes,
-        normaliser_bytes=normaliser_bytes,
-        const_bytes=wbytes + normaliser_bytes,
-        obs_mean=c_array(first.in_mean),
-        tasks=[task_context(q, i) for i, q in enumerate(qs)],
-        scratch_words=max_row // 2,
-        stack_bytes=int8_stack,
-        stack_dsp_bytes=int8_stack + 4 * (max_row // 2),
-        rounding_rule=ROUNDING_RULE,
-        calibration_episodes=CALIBRATION_EPISODES,
-        calibration_seed=CALIBRATION_SEED,
-    )
-    return ctx
+def concrete_policy(policy: ConcretePolicy | QuantizedPolicy) -> ConcretePolicy:
+    """The float policy behind `policy`: a QuantizedPolicy's own, or the ConcretePolicy itself."""
+    return policy.policy if isinstance(policy, QuantizedPolicy) else policy

@@ -6,8 +6,10 @@
 #   cmake --build build/fw-m4 -j1 && cmake --build build/fw-m4 --target run
 #
 # Configure writes the generated headers (policy copy, recorded observations, host-build
-# actions) with tools/prepare_data.py, unless TENET_DATA_DIR points at a directory that already
-# holds them. Images: tenet_fw.elf (bit-exact check) and tenet_bench.elf (instruction count).
+# actions) with `python3 -m tenet.codegen.mcu_data` (the project's environment), unless
+# TENET_DATA_DIR points at a directory that already holds them. The policy defaults to the golden
+# header data/tenet_policy.h. Images: tenet_fw.elf (bit-exact check) and tenet_bench.elf
+# (instruction count).
 cmake_minimum_required(VERSION 3.20)
 project(tenet_firmware C)
 
@@ -19,7 +21,8 @@ get_filename_component(TENET_FW_TARGET_DIR "${TENET_FW_TARGET_DIR}" ABSOLUTE BAS
 get_filename_component(TENET_FW_TARGET "${TENET_FW_TARGET_DIR}" NAME)
 include(${TENET_FW_TARGET_DIR}/target.cmake)
 
-set(TENET_POLICY_HEADER "" CACHE FILEPATH "policy header (tenet-export output); empty: the sample header")
+set(TENET_POLICY_HEADER "${CMAKE_CURRENT_SOURCE_DIR}/data/tenet_policy.h" CACHE FILEPATH
+    "policy header (tenet-export output); default: the golden data/tenet_policy.h")
 set(TENET_OBSERVATIONS "${CMAKE_CURRENT_SOURCE_DIR}/data/reach-v3.json" CACHE FILEPATH "recorded observations")
 set(TENET_DATA_DIR "" CACHE PATH "directory with ready tenet_policy.h, tenet_obs.h, tenet_expected.h")
 set(TENET_FW_BENCH_RUNS 16 CACHE STRING "inferences timed by tenet_bench.elf")
@@ -29,16 +32,13 @@ if(TENET_DATA_DIR)
 else()
   set(TENET_GEN_DIR "${CMAKE_BINARY_DIR}/gen")
   find_program(TENET_PYTHON NAMES python3 REQUIRED)
-  set(prepare ${TENET_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/tools/prepare_data.py
-      --obs ${TENET_OBSERVATIONS} --out ${TENET_GEN_DIR})
-  if(TENET_POLICY_HEADER)
-    list(APPEND prepare --header ${TENET_POLICY_HEADER})
-    set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${TENET_POLICY_HEADER})
-  endif()
-  set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${TENET_OBSERVATIONS})
+  set(prepare ${TENET_PYTHON} -m tenet.codegen.mcu_data --firmware-dir ${CMAKE_CURRENT_SOURCE_DIR}
+      --header ${TENET_POLICY_HEADER} --obs ${TENET_OBSERVATIONS} --out ${TENET_GEN_DIR})
+  set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${TENET_POLICY_HEADER} ${TENET_OBSERVATIONS})
   execute_process(COMMAND ${prepare} RESULT_VARIABLE rc)
   if(NOT rc EQUAL 0)
-    message(FATAL_ERROR "tools/prepare_data.py failed (${rc})")
+    message(FATAL_ERROR "python3 -m tenet.codegen.mcu_data failed (${rc}): is TENET_PYTHON (${TENET_PYTHON}) "
+                        "the project's environment?")
   endif()
 endif()
 
@@ -76,7 +76,7 @@ endif()
 
 add_custom_target(run COMMAND ${TENET_FW_QEMU} $<TARGET_FILE:tenet_fw> DEPENDS tenet_fw USES_TERMINAL)
 
-# What the Python driver (tools/tenet_fw.py) needs to run and measure the images.
+# What the Python driver (tenet.codegen.mcu) needs to run and measure the images.
 string(REPLACE ";" "\", \"" qemu_json "${TENET_FW_QEMU}")
 file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/tenet_fw_target.json CONTENT "{
   \"target\": \"${TENET_FW_TARGET}\",

@@ -14,7 +14,7 @@ import sys
 import numpy as np
 import pytest
 
-from tenet.codegen import cpolicy, emit_c, quantize
+from tenet.codegen import emit_c, host, quantize
 from tenet.codegen.instantiate import instantiate
 from tenet.errors import TenetError
 from _helpers import unit
@@ -53,13 +53,13 @@ def test_each_task_equals_its_single_export(tmp_path, policies, quantized, preci
     us = units(precision, policies, quantized)
     bank = tmp_path / "bank.h"
     bank.write_text(emit_c.render_bank(us, name="bank", filename=bank.name, command="pytest", precision=precision))
-    cbank = cpolicy.load_header(bank)
+    cbank = host.load_header(bank)
     assert cbank.task_count == len(SENTENCES)
     obs = sample_obs()
     for k, u in enumerate(us):
         single = tmp_path / f"single{k}.h"
         single.write_text(emit_c.render_header(u, filename=single.name, command="pytest", precision=precision))
-        csingle = cpolicy.load_header(single)
+        csingle = host.load_header(single)
         want = csingle.batch(obs)
         got = np.stack([cbank.act_task(k, o) for o in obs])
         bad = np.argwhere(got.view(np.uint32) != want.view(np.uint32))
@@ -152,7 +152,7 @@ def test_cli_bank_f32_and_int8(tmp_path, ckpt):
                    "--precision", "int8", "--calibration", "cal.npy"], tmp_path)
     assert ok8.returncode == 0, ok8.stderr
     assert "94,328 weight bytes" in ok8.stdout
-    cb = cpolicy.load_header(tmp_path / "bank8.h")
+    cb = host.load_header(tmp_path / "bank8.h")
     assert cb.task_count == 2
     for args, message in (
         (["open", "close"], "several one-word sentences: did you forget the quotes?"),

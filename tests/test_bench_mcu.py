@@ -12,15 +12,16 @@ import sys
 import numpy as np
 import pytest
 
-TOOLS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "firmware_examples", "tools")
-sys.path.insert(0, TOOLS)
-import tenet_fw  # noqa: E402
+from tenet.codegen import mcu
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+FW = os.path.join(ROOT, "firmware_examples")
 
 
 def test_bench_mcu_int8_cortex_m4(tmp_path):
-    missing = tenet_fw.missing_requirements(["cortex-m4f-an386"])
+    missing = mcu.missing_requirements(["cortex-m4f-an386"])
     if missing:
-        pytest.skip(tenet_fw.missing_message(missing))
+        pytest.skip(mcu.missing_message(missing))
     from tenet.checkpoint import random_checkpoint
 
     ck = random_checkpoint(tmp_path / "r.safetensors", suite="mt10")
@@ -30,7 +31,7 @@ def test_bench_mcu_int8_cortex_m4(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "tenet.codegen.bench", "mcu", "--sentence", "reach the goal", "--precision", "int8",
          "--checkpoint", str(ck), "--calibration", str(tmp_path / "cal.npy"), "--targets", "cortex-m4f-an386",
-         "--build", str(tmp_path / "build"), "--json", str(out)],
+         "--build", str(tmp_path / "build"), "--firmware-dir", FW, "--json", str(out)],
         capture_output=True, text=True, timeout=300,
     )
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
@@ -45,10 +46,19 @@ def test_bench_mcu_int8_cortex_m4(tmp_path):
 
 def test_bench_mcu_bad_input(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "tenet.codegen.bench", "mcu", "--header", str(tmp_path / "none.h")],
-                          capture_output=True, text=True, timeout=60)
+                          capture_output=True, text=True, timeout=60, cwd=ROOT)  # ./firmware_examples: the default
     assert proc.returncode == 2 and "no such header" in proc.stderr
     bad = tmp_path / "x.h"
     bad.write_text("static inline void other_act(const float *obs, float *act)\n")
     proc = subprocess.run([sys.executable, "-m", "tenet.codegen.bench", "mcu", "--header", str(bad)],
-                          capture_output=True, text=True, timeout=60)
+                          capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert proc.returncode == 2 and "named tenet_policy" in proc.stderr
+
+
+def test_bench_mcu_outside_a_checkout_asks_for_the_firmware_dir(tmp_path):
+    """The installed package carries no board sources: without firmware_examples/ one line says so."""
+    proc = subprocess.run([sys.executable, "-m", "tenet.codegen.bench", "mcu", "--header", "x.h"],
+                          capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    lines = [l for l in proc.stderr.splitlines() if l.strip()]
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert "firmware_examples/" in lines[0] and "--firmware-dir" in lines[0]

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tenet.codegen.cpolicy import compile_policy
+from tenet.codegen.host import compile_policy
 from tenet.codegen.emulate_f32 import exact_f32_act
 from tenet.codegen.instantiate import instantiate
 from tenet.errors import TenetError

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tenet.codegen import cpolicy, emit_c, quantize
+from tenet.codegen import calibration, emit_c, host, quantize
 from tenet.codegen.instantiate import Nearest, instantiate
 from _helpers import unit
 
@@ -192,7 +192,7 @@ def test_host_loop_matches_numpy(tmp_path, quantized, policy, march):
 
 
 def test_cffi_actions_match_numpy_bit_for_bit(tmp_path, quantized, policy):
-    cpol = cpolicy.load_header(write_header(tmp_path, quantized))
+    cpol = host.load_header(write_header(tmp_path, quantized))
     obs = np.concatenate([synthetic_obs(policy, 3000, 4), adversarial_obs(policy), recorded_obs()])
     got = cpol.batch(obs)
     want = quantized.act(obs)
@@ -217,16 +217,16 @@ def test_real_expert_calibration_and_inputs(tmp_path, ckpt):
     (collected on first use, ~6 s) from the local dataset; C == numpy on those real states."""
     base = instantiate(ckpt, "reach the goal", embedding=unit(1))
     policy = dataclasses.replace(base, nearest=Nearest(task="reach-v3", text="reach the goal", cosine=1.0))
-    obs, note = quantize.calibration_observations(policy)
+    obs, note = calibration.calibration_observations(policy)
     assert obs.shape[1] == 39 and obs.shape[0] > 50 and "reach-v3" in note
     assert f"{quantize.CALIBRATION_EPISODES} expert episodes" in note
-    again, _ = quantize.calibration_observations(policy)
+    again, _ = calibration.calibration_observations(policy)
     np.testing.assert_array_equal(obs, again)  # deterministic
-    q = quantize.quantize_policy(policy)
+    q = calibration.quantize_policy(policy)
     assert q.calibration == note
     header = write_header(tmp_path, q)
     assert "reach-v3" in header.read_text().split("*/", 1)[0]
-    cpol = cpolicy.load_header(header)
+    cpol = host.load_header(header)
     real = np.concatenate([obs, recorded_obs()])
     got, want = cpol.batch(real), q.act(real)
     assert not report("real act bits", got.view(np.uint32), want.view(np.uint32))
@@ -240,7 +240,7 @@ def test_calibration_data_cannot_be_obtained(policy):
     from tenet.errors import TenetError
 
     with pytest.raises(TenetError, match="calibration data cannot be obtained: .*task-0"):
-        quantize.calibration_observations(policy)
+        calibration.calibration_observations(policy)
     with pytest.raises(TenetError, match="calibration data cannot be obtained: expected observations"):
         quantize.quantize(policy, np.zeros((5, 7), np.float32))
 

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import torch
 
-from tenet.codegen.cpolicy import make_c_policy
+from tenet.codegen.parity import make_c_policy
 from tenet.codegen.instantiate import load
 from _helpers import closed_loop_errors, unit
 
@@ -85,7 +85,7 @@ def test_shipped_locomotion_checkpoint_parity_in_its_env(name):
 
 
 def test_export_cli_cheetah_vel(tmp_path):
-    from tenet.codegen.cpolicy import load_header
+    from tenet.codegen.host import load_header
     from tenet.codegen.instantiate import instantiate
     from tenet.pretrained import default_checkpoint_path
 

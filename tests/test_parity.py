@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 import torch
 
-from tenet.codegen.cpolicy import compile_policy, make_c_policy
+from tenet.codegen.host import compile_policy
+from tenet.codegen.parity import make_c_policy
 from tenet.codegen.instantiate import instantiate, load
 from _helpers import closed_loop_errors, unit
 

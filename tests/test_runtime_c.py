@@ -31,7 +31,7 @@ def test_kernel_tests_only(tmp_path):
 @pytest.mark.skipif(not shutil.which("cmake") or not shutil.which("ctest"), reason="cmake is not installed")
 def test_harness_for_a_header(tmp_path):
     from tenet.checkpoint import random_checkpoint
-    from tenet.codegen.cpolicy import CPolicy
+    from tenet.codegen.host import CPolicy
     from tenet.codegen.emit_c import render_header
     from tenet.codegen.instantiate import instantiate, load
 

@@ -1,4 +1,4 @@
-/* bench.c -- instructions per inference under QEMU (-icount shift=0), for tools/mcu_report.py.
+/* bench.c -- instructions per inference under QEMU (-icount shift=0), for tenet-bench mcu.
  *
  * Reads the board counter (tenet_board.h) around: nothing (the cost of two reads), two spin
  * loops of known length (units -> instructions), and TENET_FW_BENCH_RUNS inferences over the

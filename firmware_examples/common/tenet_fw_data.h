@@ -1,9 +1,9 @@
 /* tenet_fw_data.h -- pulls in the policy and the generated data, and checks they fit together.
  *
- * tenet_policy.h    the policy under test (tenet-export output or the sample header)
+ * tenet_policy.h    the policy under test (a tenet-export header; default the golden data/tenet_policy.h)
  * tenet_obs.h       TENET_FW_STEPS recorded observations as float32 bit patterns
  * tenet_expected.h  the actions the HOST build of the same header computed for them (bits)
- * All three are written into the build tree by tools/prepare_data.py at CMake configure time. */
+ * All three are written into the build tree by tenet.codegen.mcu_data at CMake configure time. */
 #ifndef TENET_FW_DATA_H
 #define TENET_FW_DATA_H
 

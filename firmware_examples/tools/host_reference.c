@@ -1,6 +1,6 @@
 /* host_reference.c -- the HOST build of a policy header: prints the actions it computes for the
  * recorded observations as IEEE-754 bit patterns, one step per line ("step: 0x... 0x...").
- * tools/prepare_data.py compiles it with the host C compiler and -ffp-contract=off, the same
+ * tenet.codegen.mcu_data compiles it with the host C compiler and -ffp-contract=off, the same
  * contract the firmware is built with, and turns its output into tenet_expected.h. */
 #include <stdint.h>
 #include <stdio.h>

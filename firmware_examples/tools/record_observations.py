@@ -2,9 +2,8 @@
 
 The firmware replays these observations through the policy and compares the actions with the
 host build bit for bit. The recording is committed (data/*.json) so run_all.sh needs no MuJoCo;
-re-record with:
+re-record with (in the project's environment: it needs metaworld):
 
-    . /work/venv/bin/activate
     python firmware_examples/tools/record_observations.py --env reach-v3 --steps 24 \
         -o firmware_examples/data/reach-v3.json
 

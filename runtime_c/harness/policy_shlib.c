@@ -1,4 +1,4 @@
-/* Shared library around one generated policy header, for cffi (tenet.codegen.cpolicy).
+/* Shared library around one generated policy header, for cffi (tenet.codegen.host).
  * Plain C ABI, so cffi's ABI mode (ffi.dlopen) can call it without a compiler at load time. */
 #include <stddef.h>
 #include <stdint.h>

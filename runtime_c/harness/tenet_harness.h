@@ -1,6 +1,6 @@
 /* Host harness glue: binds a generated policy header to fixed names.
  *
- * The build (CMake or tenet.codegen.cpolicy) writes `tenet_harness_config.h` next to the
+ * The build (CMake or tenet.codegen.host) writes `tenet_harness_config.h` next to the
  * objects, containing:
  *     #include "/path/to/policy.h"
  *     #define TENET_HARNESS_ACT        <name>_act

@@ -52,7 +52,9 @@ def add_options(parser: argparse.ArgumentParser, cls: type, show_defaults: bool 
         target = parser
         group = kwargs.pop("group", None)
         if group is not None:
-            target = groups.setdefault(group, parser.add_mutually_exclusive_group())
+            if group not in groups:
+                groups[group] = parser.add_mutually_exclusive_group()
+            target = groups[group]
         help_text = meta.get("help", "").replace("%", "%%")  # argparse formats help strings with %
         has_default = f.default is not dataclasses.MISSING
         if show_defaults and has_default and f.default not in ("", None):

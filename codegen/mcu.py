@@ -1,17 +1,19 @@
-"""Build, run and measure the firmware examples: the engine behind run_all.sh, mcu_report.py and
-tests/test_firmware.py. Standard library only (no numpy, no MuJoCo), so CI can run it anywhere
-the cross toolchains are installed.
+"""Build, run and measure the firmware examples: the engine behind `tenet-bench mcu`,
+firmware_examples/run_all.sh and tests/test_firmware.py.
 
-    python3 firmware_examples/tools/tenet_fw.py [--header PATH] [--targets a,b] [--build DIR]
+    python -m tenet.codegen.mcu --firmware-dir firmware_examples [--header PATH] [--targets a,b]
 
-Per target: CMake configure (which writes the generated headers) + build (-j1), the bit-exact
-check image under QEMU (timeout, magic line, exit code), the benchmark image under QEMU with
-`-icount shift=0`, sizes from the ELF section headers, stack from the -fcallgraph-info=su files.
+The board sources (CMake project, startup code, linker scripts, toolchain files) live in a source
+checkout's firmware_examples/; every function here takes that folder as `fw_dir`, and nothing
+looks for it beside the installed package. Per target: CMake configure (against generated headers
+written once by tenet.codegen.mcu_data) + build (-j1), the bit-exact check image under QEMU
+(timeout, magic line, exit code), the benchmark image under QEMU with `-icount shift=0`, sizes from
+the ELF section headers, stack from the -fcallgraph-info=su files. The standard library and
+tenet's CLI helpers only: no torch, no simulator.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import glob
 import json
@@ -20,20 +22,14 @@ import re
 import shutil
 import struct
 import subprocess
-import sys
 import time
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-FW_ROOT = os.path.dirname(HERE)
-REPO_ROOT = os.path.dirname(FW_ROOT)
-sys.path.insert(0, HERE)
-import prepare_data  # noqa: E402  (sibling script)
+from tenet.cli import options, run_main
+from tenet.cli.options import option
+from tenet.codegen.mcu_data import FirmwareError, default_observations, golden_header, prepare
 
 TARGETS = ("cortex-m4f-an386", "cortex-m33-an505", "cortex-m3-lm3s6965", "riscv32-virt")
 MAGIC = "~~~TENET FIRMWARE OK~~~"
-DEFAULT_BUILD = os.path.join(REPO_ROOT, "build", "firmware")
-DEFAULT_OBS = os.path.join(FW_ROOT, "data", "reach-v3.json")
-EXPORT_SENTENCE = "reach the goal"
 QEMU_TIMEOUT_S = 60
 
 _ARM = [("program", "arm-none-eabi-gcc", "gcc-arm-none-eabi"),
@@ -49,8 +45,20 @@ COMMON_REQUIREMENTS = [("program", "cmake", "cmake"), ("program", "make", "make"
                        ("program", "cc", "gcc")]
 
 
-class FirmwareError(Exception):
-    """A user-facing failure (missing tool, build error): one line for the console."""
+def firmware_dir(path: str | None = None) -> str:
+    """The firmware_examples/ folder to build (`path`, else ./firmware_examples), absolute; a
+    one-line error where there is none (an installed package carries no board sources)."""
+    candidate = path if path is not None else "firmware_examples"
+    if not os.path.isfile(os.path.join(candidate, "CMakeLists.txt")):
+        where = f"'{path}'" if path is not None else "./firmware_examples"
+        raise FirmwareError(f"no firmware examples at {where}: this needs the firmware_examples/ folder of a "
+                            "source checkout (pass --firmware-dir DIR)")
+    return os.path.abspath(candidate)
+
+
+def default_build(fw_dir: str, name: str = "firmware") -> str:
+    """build/<name> beside the firmware folder (the checkout's build/ directory)."""
+    return os.path.join(os.path.dirname(os.path.abspath(fw_dir)), "build", name)
 
 
 # --------------------------------------------------------------------------------------------
@@ -83,30 +91,6 @@ def missing_message(missing: list[tuple[str, str]]) -> str:
 
 
 # --------------------------------------------------------------------------------------------
-# Header choice and data
-
-def export_header(out_path: str) -> str | None:
-    """Export `EXPORT_SENTENCE` with tenet-export if it is installed and works, else None."""
-    if shutil.which("tenet-export") is None:
-        return None
-    os.makedirs(os.path.dirname(out_path), exist_ok=True)
-    done = subprocess.run(["tenet-export", EXPORT_SENTENCE, "-o", out_path], capture_output=True, text=True)
-    if done.returncode != 0 or not os.path.exists(out_path):
-        reason = (done.stderr.strip().splitlines() or [f"exit status {done.returncode}"])[-1]
-        print(f"tenet-export failed ({reason}); using the sample header", flush=True)
-        return None
-    return out_path
-
-
-def prepare(header: str | None, obs: str, gen_dir: str, corrupt: tuple[int, int] | None = None) -> dict:
-    """Write the generated headers once for every target (one host reference build)."""
-    try:
-        return prepare_data.prepare(header, obs, gen_dir, corrupt)
-    except prepare_data.PrepareError as exc:
-        raise FirmwareError(str(exc)) from exc
-
-
-# --------------------------------------------------------------------------------------------
 # Build and run
 
 @dataclasses.dataclass
@@ -122,10 +106,10 @@ class Build:
     min_elf: str = ""  # the no-libc check image (Cortex-M only), "" where the target has none
 
 
-def build(target: str, build_dir: str, gen_dir: str, bench_runs: int = 16) -> Build:
-    """cmake configure + build (-j1) of one target against ready generated headers."""
-    toolchain = os.path.join(FW_ROOT, target, "toolchain.cmake")
-    configure = ["cmake", "-S", FW_ROOT, "-B", build_dir, f"-DCMAKE_TOOLCHAIN_FILE={toolchain}",
+def build(fw_dir: str, target: str, build_dir: str, gen_dir: str, bench_runs: int = 16) -> Build:
+    """cmake configure + build (-j1) of one target of `fw_dir` against ready generated headers."""
+    toolchain = os.path.join(fw_dir, target, "toolchain.cmake")
+    configure = ["cmake", "-S", fw_dir, "-B", build_dir, f"-DCMAKE_TOOLCHAIN_FILE={toolchain}",
                  f"-DTENET_DATA_DIR={os.path.abspath(gen_dir)}", f"-DTENET_FW_BENCH_RUNS={bench_runs}",
                  "-DCMAKE_BUILD_TYPE="]
     for cmd in (configure, ["cmake", "--build", build_dir, "-j1"]):
@@ -300,10 +284,11 @@ def parse_bench(output: str) -> dict[str, object]:
 # --------------------------------------------------------------------------------------------
 # The whole job
 
-def measure_target(target: str, build_root: str, gen_dir: str, bench: bool = True) -> dict[str, object]:
+def measure_target(fw_dir: str, target: str, build_root: str, gen_dir: str,
+                   bench: bool = True) -> dict[str, object]:
     """Build one target, run the check (and the benchmark), and gather every number."""
     result: dict[str, object] = {"target": target, "ok": False}
-    built = build(target, os.path.join(build_root, target), gen_dir)
+    built = build(fw_dir, target, os.path.join(build_root, target), gen_dir)
     check = run_qemu(built.qemu, built.fw_elf)
     result.update(qemu_machine=built.qemu[built.qemu.index("-M") + 1], fw_elf=built.fw_elf,
                   returncode=check.returncode, magic_line=MAGIC in check.output,
@@ -355,25 +340,64 @@ def summary_table(results: list[dict[str, object]]) -> str:
     return "\n".join(lines) + "\n" + notes
 
 
-def run_all(header: str | None, targets: list[str], build_root: str, obs: str,
-            bench: bool = True, verbose: bool = True) -> tuple[int, list[dict[str, object]]]:
-    """Everything run_all.sh promises; returns (exit code, per-target results)."""
+def header_precision(path: str) -> str:
+    """'float32' or 'int8' from the header comment (tenet-export writes `Precision: ...`)."""
+    with open(path) as handle:
+        head = handle.read(8000)
+    found = re.search(r"Precision:?\s+(float32|f32|int8)", head)
+    return {"f32": "float32"}.get(found.group(1), found.group(1)) if found else "unknown"
+
+
+def check_targets(targets: list[str]) -> list[str]:
+    """Known target names, or a one-line error (cheap: callers check before exporting)."""
+    unknown = [t for t in targets if t not in TARGETS]
+    if unknown:
+        raise FirmwareError(f"unknown target {', '.join(unknown)} (choose from {', '.join(TARGETS)})")
+    return targets
+
+
+def _check_toolchains(targets: list[str]) -> None:
+    check_targets(targets)
     missing = missing_requirements(targets)
     if missing:
         raise FirmwareError(missing_message(missing))
-    if header is None:
-        header = export_header(os.path.join(build_root, "exported_policy.h"))
-        print(f"policy header: {'tenet-export ' + repr(EXPORT_SENTENCE) if header else 'sample (tenet-export unavailable)'}"
-              f"{' -> ' + header if header else ''}", flush=True)
-    else:
-        print(f"policy header: {header}", flush=True)
+
+
+def measure(fw_dir: str, header: str | None, targets: list[str] | None = None, build_root: str | None = None,
+            obs: str | None = None) -> list[dict]:
+    """Build and run `header` (default: the golden one) on each target; one dict per target:
+    flash (.text + .rodata + .data image), RAM (.data + .bss) and worst-case stack of our own code,
+    bytes of the policy's own symbols, instructions per inference counted by QEMU (not cycles),
+    and whether the image reproduced the host build's actions bit for bit."""
+    chosen = list(targets or TARGETS)
+    _check_toolchains(chosen)
+    build_root = build_root or default_build(fw_dir)
     gen_dir = os.path.join(build_root, "gen")
-    info = prepare(header, obs, gen_dir)
+    info = prepare(fw_dir, header, obs or default_observations(fw_dir), gen_dir)
+    precision = header_precision(os.path.join(gen_dir, "tenet_policy.h"))
+    results = []
+    for target in chosen:
+        result = measure_target(fw_dir, target, build_root, gen_dir, bench=True)
+        result.pop("output")
+        result["policy_header"] = info["policy"]
+        result["precision"] = precision
+        results.append(result)
+    return results
+
+
+def run_all(fw_dir: str, header: str | None, targets: list[str], build_root: str, obs: str,
+            bench: bool = True, verbose: bool = True) -> tuple[int, list[dict[str, object]]]:
+    """Everything run_all.sh promises; returns (exit code, per-target results)."""
+    _check_toolchains(targets)
+    header = header or golden_header(fw_dir)
+    print(f"policy header: {header}", flush=True)
+    gen_dir = os.path.join(build_root, "gen")
+    info = prepare(fw_dir, header, obs, gen_dir)
     print(f"host reference: {info['steps']} steps of {os.path.basename(obs)} -> {gen_dir}/tenet_expected.h", flush=True)
     results = []
     for target in targets:
         try:
-            result = measure_target(target, build_root, gen_dir, bench=bench)
+            result = measure_target(fw_dir, target, build_root, gen_dir, bench=bench)
         except FirmwareError as exc:
             result = {"target": target, "ok": False, "error": "BUILD/RUN FAILED", "message": str(exc)}
             print(f"{target}: {exc}", flush=True)
@@ -385,32 +409,6 @@ def run_all(header: str | None, targets: list[str], build_root: str, obs: str,
         results.append(result)
     print(summary_table(results), flush=True)
     return (0 if all(r["ok"] for r in results) else 1), results
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--header", help="policy header to run (default: tenet-export, else the sample)")
-    parser.add_argument("--targets", default=",".join(TARGETS), help="comma-separated target folders")
-    parser.add_argument("--build", default=DEFAULT_BUILD, help="build directory")
-    parser.add_argument("--obs", default=DEFAULT_OBS, help="recorded observations (JSON)")
-    parser.add_argument("--no-bench", action="store_true", help="skip the instruction count")
-    parser.add_argument("--json", help="also write the per-target results here")
-    args = parser.parse_args(argv)
-    targets = [t for t in args.targets.split(",") if t]
-    unknown = [t for t in targets if t not in TARGETS]
-    try:
-        if unknown:
-            raise FirmwareError(f"unknown target {', '.join(unknown)}; choose from {', '.join(TARGETS)}")
-        if args.header is not None and not os.path.isfile(args.header):
-            raise FirmwareError(f"no such header: {args.header}")
-        code, results = run_all(os.path.abspath(args.header) if args.header else None, targets,
-                                os.path.abspath(args.build), os.path.abspath(args.obs), bench=not args.no_bench)
-    except FirmwareError as exc:
-        print(f"tenet_fw: error: {exc}", file=sys.stderr)
-        return 2
-    if args.json:
-        write_json(args.json, results)
-    return code
 
 
 def write_json(path: str, results: list[dict[str, object]]) -> None:
@@ -426,5 +424,43 @@ def write_json(path: str, results: list[dict[str, object]]) -> None:
     os.replace(tmp, path)
 
 
+# --------------------------------------------------------------------------------------------
+# run_all.sh
+
+PROG = "run_all.sh"
+
+
+@dataclasses.dataclass
+class RunAllOptions:
+    """firmware_examples/run_all.sh's command line."""
+
+    firmware_dir: str = option("firmware_examples", "the firmware_examples/ folder of a source checkout")
+    header: str | None = option(None, "policy header to run (default: the golden data/tenet_policy.h)")
+    targets: str = option(",".join(TARGETS), "comma-separated target folders")
+    build: str | None = option(None, "build directory (default: build/firmware beside the firmware folder)")
+    obs: str | None = option(None, "recorded observations (JSON; default: data/reach-v3.json)")
+    no_bench: bool = option(False, "skip the instruction count", action="store_true")
+    json: str | None = option(None, "also write the per-target results here")
+
+
+def _main(argv: list[str] | None = None) -> int:
+    args = options.parse(RunAllOptions, argv, PROG, "Build every firmware example, run it under QEMU and "
+                                                    "check it against the host build bit for bit.")
+    fw_dir = firmware_dir(args.firmware_dir)
+    targets = [t for t in args.targets.split(",") if t]
+    if args.header is not None and not os.path.isfile(args.header):
+        raise FirmwareError(f"no such header: {args.header}")
+    code, results = run_all(fw_dir, os.path.abspath(args.header) if args.header else None, targets,
+                            os.path.abspath(args.build or default_build(fw_dir)),
+                            os.path.abspath(args.obs or default_observations(fw_dir)), bench=not args.no_bench)
+    if args.json:
+        write_json(args.json, results)
+    return code
+
+
+def main(argv: list[str] | None = None) -> None:
+    run_main(_main, PROG, argv)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

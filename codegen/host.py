@@ -6,8 +6,8 @@ header + harness + flags) and returns a `CPolicy`, whose `__call__` copies the o
 buffer whose pointer was cast once (DESIGN §4: converting numpy buffers per call costs ~1 µs), by
 one casting assignment rather than np.asarray + np.copyto (another ~0.4 µs per call).
 
-`make_c_policy(ckpt, embedding)` is what `tenet-eval --backend c` uses: instantiate, emit, compile,
-load, in one call.
+`compile_policy(policy)` renders, compiles and loads in one call; `tenet.codegen.parity` builds
+the C backend of `tenet-eval` on it.
 """
 
 from __future__ import annotations
@@ -21,11 +21,13 @@ import tempfile
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
-from typing import Callable
 
+import cffi
 import numpy as np
 
+from tenet.codegen.emit_c import render_header
 from tenet.errors import TenetError
+from tenet.paths import cache_dir
 
 HOST_FLAGS = ("-std=c99", "-O3", "-march=native", "-ffp-contract=off", "-fno-fast-math")
 WARN_FLAGS = ("-Wall", "-Wextra", "-Wpedantic", "-Werror")
@@ -91,8 +93,6 @@ def harness_config(header: Path, prefix: str, bank: bool = False) -> str:
 
 
 def _cache_root() -> Path:
-    from tenet.paths import cache_dir
-
     root = cache_dir() / "cpolicy"
     root.mkdir(parents=True, exist_ok=True)
     return root
@@ -131,8 +131,6 @@ def build(header: str | Path, kind: str = "shlib", flags: tuple[str, ...] = HOST
 
 @lru_cache(maxsize=1)
 def _ffi():
-    import cffi
-
     ffi = cffi.FFI()
     ffi.cdef(_CDEF)
     return ffi
@@ -216,9 +214,7 @@ def compile_policy(policy, name: str = "tenet_policy", workdir: str | Path | Non
                    precision: str = "f32", calibration: np.ndarray | None = None) -> CPolicy:
     """A ConcretePolicy (or quantize.QuantizedPolicy) -> its header (in `workdir` or a temp dir)
     -> a loaded CPolicy. int8: `calibration` as in emit_c.render_header."""
-    from tenet.codegen.emit_c import render_header
-
-    text = render_header(policy, name=name, filename=f"{name}.h", command="(in-process, tenet.codegen.cpolicy)",
+    text = render_header(policy, name=name, filename=f"{name}.h", command="(in-process, tenet.codegen.host)",
                          precision=precision, calibration=calibration)
     if workdir is not None:
         path = Path(workdir) / f"{name}.h"
@@ -228,36 +224,3 @@ def compile_policy(policy, name: str = "tenet_policy", workdir: str | Path | Non
         path = Path(tmp) / f"{name}.h"
         path.write_text(text, encoding="utf-8")
         return load_header(path)  # the library is cached elsewhere; the header may go
-
-
-def make_c_policy(ckpt, embedding: np.ndarray, sentence: str = "(embedding)", precision: str = "f32",
-                  calibration: np.ndarray | None = None) -> Callable[[np.ndarray], np.ndarray]:
-    """For `tenet-eval --backend c`: checkpoint + one sentence embedding (d,) -> C policy callable.
-
-    The callable maps a raw observation (obs_dim,) to a float32 action (act_dim,). Its attribute
-    `.torch_policy` is the matching (float) tenet.policy.TorchPolicy and `.reference` the
-    bit-exact numpy reference of the compiled arithmetic (obs -> act): emulate_f32.exact_f32_act
-    for f32 (whose float64 counterpart is `.reference_f64`), quantize.QuantizedPolicy.act for int8,
-    whose `.quantized` it also is. int8 calibrates on the instructed task's expert states unless `calibration` is given.
-    """
-    from tenet.codegen.instantiate import instantiate
-
-    policy = instantiate(ckpt, sentence, embedding=np.asarray(embedding, dtype=np.float32))
-    if precision == "int8":
-        from tenet.codegen.quantize import quantize_policy
-
-        q = quantize_policy(policy, calibration)
-        cpol = compile_policy(q, precision="int8")
-        cpol.quantized = q  # type: ignore[attr-defined]
-        cpol.reference = q.act  # type: ignore[attr-defined]
-    elif precision == "f32":
-        from tenet.codegen.emulate_f32 import exact_f32_act
-
-        cpol = compile_policy(policy)
-        cpol.reference = lambda obs: exact_f32_act(policy, obs)  # type: ignore[attr-defined]
-        cpol.reference_f64 = policy.reference_act  # type: ignore[attr-defined]
-    else:
-        raise TenetError(f"unknown precision {precision!r} (choose f32 or int8)")
-    cpol.concrete = policy  # type: ignore[attr-defined]
-    cpol.torch_policy = policy.torch_policy()  # type: ignore[attr-defined]
-    return cpol
