@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,7 +20,8 @@ from safetensors import SafetensorError, safe_open
 from safetensors.torch import save_file
 
 from tenet.errors import TenetError
-from tenet.hypernet import HyperConfig, TeNet
+from tenet.paths import atomic_output
+from tenet.hypernet import HEAD_DTYPES, HyperConfig, TeNet
 from tenet.policy import PolicySpec
 from tenet.pretrained import SHIPPED, default_checkpoint_path
 
@@ -120,18 +122,18 @@ def save_checkpoint(
     tensors["obs_mean"] = torch.as_tensor(np.asarray(obs_mean, dtype=np.float32))
     tensors["obs_std"] = torch.as_tensor(np.asarray(obs_std, dtype=np.float32))
     tensors["train_embeddings"] = torch.as_tensor(np.asarray(train_embeddings, dtype=np.float32))
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+    with atomic_output(path, "checkpoint") as tmp:
         save_file(tensors, str(tmp), metadata={_META_KEY: json.dumps(config, sort_keys=True)})
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def load_checkpoint(path: str | Path) -> Checkpoint:
-    """Load and validate a checkpoint; any problem is a one-line TenetError."""
+    """Load and validate a checkpoint; any problem is a one-line TenetError.
+
+    The config is checked field by field and against the tensor shapes in the file's header
+    before anything is allocated: a small file cannot make us build a large model."""
     path = Path(resolve_checkpoint(str(path)))
+    if path.is_dir():
+        raise TenetError(f"checkpoint '{path}' is a directory, not a checkpoint file")
     if not path.is_file():
         hint = f" (shipped checkpoints: {', '.join(SHIPPED)})" if os.sep not in str(path) and not path.suffix else ""
         raise TenetError(f"checkpoint '{path}' does not exist{hint}")
@@ -140,19 +142,12 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         sha256 = hashlib.sha256(raw).hexdigest()
         with safe_open(str(path), framework="pt") as f:
             meta = f.metadata() or {}
+            header = {k: (tuple(f.get_slice(k).get_shape()), f.get_slice(k).get_dtype()) for k in f.keys()}
+            config, spec, hcfg = read_config(path, meta)
+            check_tensor_header(path, config, spec, hcfg, header)
             tensors = {k: f.get_tensor(k) for k in f.keys()}
     except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
         raise TenetError(f"checkpoint '{path}' is corrupt or not a safetensors file") from exc
-    try:
-        config = json.loads(meta[_META_KEY])
-        if config.get("format") != FORMAT:
-            raise KeyError("format")
-        spec = PolicySpec.from_dict(config["policy_spec"])
-        hcfg = HyperConfig.from_dict(config["hyper_config"])
-    except (KeyError, TypeError, ValueError, json.JSONDecodeError) as exc:
-        raise TenetError(f"'{path}' is not a TeNet checkpoint (missing or bad config)") from exc
-    if int(config.get("format_version", 0)) > FORMAT_VERSION:
-        raise TenetError(f"checkpoint '{path}' has format version {config['format_version']}, newer than this TeNet")
     model = TeNet(spec, hcfg)
     state = {k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")}
     try:
@@ -179,6 +174,80 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         train_embeddings=train_embeddings,
         metrics=config.get("metrics", {}),
     )
+
+
+def _size(value: object) -> bool:
+    """A positive integer size (JSON int, not bool or float) below 2**31."""
+    return isinstance(value, int) and not isinstance(value, bool) and 0 < value < 2**31
+
+
+def _number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def read_config(path: Path, meta: dict) -> tuple[dict, PolicySpec, HyperConfig]:
+    """The checkpoint's JSON config, every field checked (one line naming the first bad one)."""
+    def bad(what: str) -> TenetError:
+        return TenetError(f"'{path}' is not a TeNet checkpoint (bad config: {what})")
+
+    if _META_KEY not in meta:
+        raise bad(f"no '{_META_KEY}' metadata")
+    try:
+        config = json.loads(meta[_META_KEY])
+    except json.JSONDecodeError:
+        raise bad("its JSON does not parse") from None
+    if not isinstance(config, dict) or config.get("format") != FORMAT:
+        raise bad("format")
+    version = config.get("format_version")
+    if not _size(version):
+        raise bad(f"format_version {version!r}")
+    if version > FORMAT_VERSION:
+        raise TenetError(f"checkpoint '{path}' has format version {version}, newer than this TeNet")
+    for key in ("suite", "encoder", "pooling"):
+        if not isinstance(config.get(key), str):
+            raise bad(f"{key} must be a string")
+    texts, tasks = config.get("train_texts"), config.get("train_text_tasks")
+    if not (isinstance(texts, list) and texts and all(isinstance(s, str) for s in texts)):
+        raise bad("train_texts must be a non-empty list of strings")
+    if not (isinstance(tasks, list) and len(tasks) == len(texts) and all(isinstance(s, str) for s in tasks)):
+        raise bad("train_text_tasks must name one task per training text")
+    if not isinstance(config.get("metrics", {}), dict):
+        raise bad("metrics must be an object")
+    ps, hc = config.get("policy_spec"), config.get("hyper_config")
+    if not isinstance(ps, dict) or not _size(ps.get("obs_dim")) or not _size(ps.get("act_dim")):
+        raise bad("policy_spec obs_dim / act_dim must be positive integers")
+    hidden = ps.get("hidden")
+    if not (isinstance(hidden, list) and hidden and all(_size(h) for h in hidden)):
+        raise bad("policy_spec hidden must be a list of positive integers")
+    if not isinstance(ps.get("activation", "relu"), str):
+        raise bad("policy_spec activation must be a string")
+    if not isinstance(hc, dict) or not all(_size(hc.get(k)) for k in ("embed_dim", "cond_dim", "proj_hidden")):
+        raise bad("hyper_config embed_dim / cond_dim / proj_hidden must be positive integers")
+    if not all(_number(hc.get(k)) for k in ("offset_scale", "log_std_min", "log_std_max")):
+        raise bad("hyper_config offset_scale / log_std_min / log_std_max must be finite numbers")
+    if hc.get("head_dtype", "float32") not in HEAD_DTYPES:
+        raise bad(f"hyper_config head_dtype {hc.get('head_dtype')!r}")
+    return config, PolicySpec.from_dict(ps), HyperConfig.from_dict(hc)
+
+
+def check_tensor_header(path: Path, config: dict, spec: PolicySpec, hcfg: HyperConfig,
+                        header: dict[str, tuple[tuple[int, ...], str]]) -> None:
+    """The tensors the config implies, by name, shape and dtype, against the file's header (built on
+    PyTorch's meta device: shapes without memory)."""
+    with torch.device("meta"):
+        expected = {f"model.{k}": (tuple(v.shape), "F32") for k, v in TeNet(spec, hcfg).state_dict().items()}
+    if hcfg.head_dtype == "float16":
+        expected["model.head.weight"] = (expected["model.head.weight"][0], "F16")
+    expected["obs_mean"] = expected["obs_std"] = ((spec.obs_dim,), "F32")
+    expected["train_embeddings"] = ((len(config["train_texts"]), hcfg.embed_dim), "F32")
+    missing = sorted(set(expected) - set(header))
+    if missing or set(header) - set(expected):
+        what = f"lacks {missing[0]}" if missing else f"has an unknown tensor {sorted(set(header) - set(expected))[0]}"
+        raise TenetError(f"checkpoint '{path}' is damaged: it {what}")
+    for name, (shape, dtype) in expected.items():
+        if header[name] != (shape, dtype):
+            raise TenetError(f"checkpoint '{path}' is damaged: its tensors do not match its config ({name} is "
+                             f"{header[name][1]} {list(header[name][0])}, the config says {dtype} {list(shape)})")
 
 
 def resolve_checkpoint(name_or_path: str) -> Path:

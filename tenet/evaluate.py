@@ -27,20 +27,22 @@ import sys
 import time
 from dataclasses import dataclass
 from functools import lru_cache
-from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterable
 
 import numpy as np
+from tqdm import tqdm
 
 from tenet.checkpoint import Checkpoint, load_checkpoint
 from tenet.cli.options import option
 from tenet.errors import TenetError
+from tenet.paths import check_output_path, write_atomic
 from tenet.policy import TorchPolicy
 from tenet.recipes.plot import check_plot_path
 from tenet.runtime import limit_threads
-from tenet.suites import get_suite
+from tenet.suites import Suite, get_suite
 from tenet.suites.metrics import VELOCITY_WINDOW, achieved_velocity, walked_heading
 from tenet.text import check_instruction, load_encoder
+from tenet.workers import die_with_parent
 
 PROG = "tenet-eval"
 LEVELS = {"L0": "l0_test", "L1": "l1", "L2": "l2"}
@@ -87,10 +89,11 @@ def run_episode(env, policy: Policy, max_steps: int, seed: int, velocity_key: st
     return result
 
 
-def run_episodes(suite, task: str, policies: list[Policy], seed: int = 0, split: str = "test",
+def run_episodes(suite: Suite, task: str, policies: Iterable[Policy], seed: int = 0, split: str = "test",
                  goal: float | None = None, velocity_key: str | None = None,
                  track_heading: bool = False) -> list[dict]:
-    """Episode e runs policies[e] on variation e mod n_variations of the split (one env per task).
+    """Episode e runs the e-th policy on variation e mod n_variations of the split (one env per task);
+    `policies` may be a generator, so a long evaluation holds one policy per sentence, not per episode.
 
     goal: a locomotion goal outside the task set (e.g. 3.5 m/s) instead of `task`'s own env.
     """
@@ -151,8 +154,8 @@ def trained_tasks(ckpt, suite) -> list[str]:
 
 def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactory | None = None) -> dict:
     """The whole protocol for one checkpoint; `c_policy` builds the C policies of `--backend c`."""
-    if args.episodes <= 0 or args.workers <= 0:
-        raise TenetError("--episodes and --workers must be positive")
+    if args.episodes <= 0 or args.workers <= 0 or args.threads <= 0:
+        raise TenetError("--episodes, --workers and --threads must be positive")
     if args.precision != "f32" and args.backend != "c":
         raise TenetError("--precision int8 needs --backend c (the torch policy is float32)")
     if (args.instruction is None) != (args.task is None):
@@ -160,9 +163,7 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
     if args.backend == "c" and c_policy is None:
         raise TenetError("--backend c needs the exporter (tenet.codegen), which this caller did not hand in")
     if args.json:
-        out_dir = Path(args.json).expanduser().resolve().parent
-        if not out_dir.is_dir():
-            raise TenetError(f"output directory '{out_dir}' does not exist")
+        check_output_path(args.json, "--json")
     limit_threads(args.threads)
     levels = parse_levels(args.levels)
     ckpt = load_checkpoint(args.checkpoint)
@@ -203,7 +204,8 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
     def job(level: str, task: str, texts: list[str], **extra) -> Job:
         return Job(level=level, task=task, texts=texts, embeddings=encoder.embed(texts, prog=PROG),
                    episodes=args.episodes, seed=args.seed, checkpoint=str(ckpt.path), suite=suite.name,
-                   precision=args.precision, c_policy=c_policy if args.backend == "c" else None, **extra)
+                   precision=args.precision, c_policy=c_policy if args.backend == "c" else None,
+                   progress=args.workers == 1, **extra)
 
     jobs = [job(level, task, per_task[task], instructed=instructed(task, per_task[task]))
             for level, per_task in sentence_sets.items() for task in tasks]
@@ -285,6 +287,7 @@ class Job:
     goal: float | None = None  # locomotion goal outside the task set (the OOD instruction's env)
     instructed: float | None = None  # cheetah-vel: the velocity the sentences ask for
     extrapolation: bool = False  # out-of-distribution cell: reported apart, not in the means
+    progress: bool = False  # a progress bar over the cell's episodes (on a terminal)
 
 
 @lru_cache(maxsize=2)
@@ -303,9 +306,12 @@ def run_job(job: Job) -> dict:
     if job.c_policy is not None:
         c_policies = [job.c_policy(ckpt, emb, sentence=text, precision=job.precision)
                       for emb, text in zip(job.embeddings, job.texts)]
-        policies = [_compared(c_policies[e % n], torch_policies[e % n].act, max_delta) for e in range(job.episodes)]
+        policies = (_compared(c_policies[e % n], torch_policies[e % n].act, max_delta) for e in range(job.episodes))
     else:
-        policies = [torch_policies[e % n].act for e in range(job.episodes)]
+        policies = (torch_policies[e % n].act for e in range(job.episodes))
+    # a bar inside the task on a terminal (inline evaluation only: workers would share the line)
+    policies = tqdm(policies, total=job.episodes, desc=f"{PROG} [{job.level}] {job.task}", unit="ep", leave=False,
+                    disable=None if job.progress else True, file=sys.stderr)
     episodes = run_episodes(suite, job.task, policies, seed=job.seed, goal=job.goal, **suite.rollout_options())
     detail = suite.summarize(episodes, job.task, job.instructed)
     if job.c_policy is not None:
@@ -319,11 +325,13 @@ def _map(fn, jobs: list, workers: int, threads: int):
     if workers <= 1 or len(jobs) <= 1:
         yield from map(fn, jobs)
         return
-    with mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=_init_worker, initargs=(threads,)) as pool:
+    with mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=_init_worker,
+                                      initargs=(os.getpid(), threads)) as pool:
         yield from pool.imap(fn, jobs)
 
 
-def _init_worker(threads: int) -> None:
+def _init_worker(parent_pid: int, threads: int) -> None:
+    die_with_parent(parent_pid)
     limit_threads(threads)
 
 
@@ -393,7 +401,4 @@ def print_return_table(results: dict) -> None:
 
 
 def write_json(path: str, results: dict) -> None:
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    write_atomic(path, (json.dumps(results, indent=2, sort_keys=True) + "\n").encode(), "JSON file")

@@ -19,7 +19,7 @@ import torch
 
 from tenet import bert
 from tenet.errors import TenetError
-from tenet.paths import cache_dir
+from tenet.paths import atomic_output, cache_dir
 
 DEFAULT_ENCODER = "minilm"
 POOLINGS = ("mean", "last")
@@ -97,11 +97,11 @@ class TextEncoder:
 
     def embed(self, texts: list[str], prog: str = "tenet") -> np.ndarray:
         """Embed sentences, (n, dim) float32 unit vectors; cached on disk by (encoder, text)."""
-        cache = EmbeddingCache(cache_dir() / "embeddings" / f"{self.cache_key}.npz")
-        missing = [t for t in dict.fromkeys(texts) if t not in cache]
+        cache = EmbeddingCache(cache_dir() / "embeddings" / self.cache_key, self.dim)
+        missing = [t for t in dict.fromkeys(texts) if cache.get(t) is None]
         if missing:
             cache.add(missing, self._encode(missing, prog))
-        return np.stack([cache[t] for t in texts]) if texts else np.zeros((0, self.dim), np.float32)
+        return np.stack([cache.get(t) for t in texts]) if texts else np.zeros((0, self.dim), np.float32)
 
     def count_tokens(self, text: str) -> int:
         if self.backend == "bert":
@@ -140,30 +140,39 @@ class TextEncoder:
 
 
 class EmbeddingCache:
-    """text -> vector map in one .npz per encoder, rewritten atomically when it grows."""
+    """text -> vector map, one small .npy file per text in one folder per encoder.
 
-    def __init__(self, path: Path):
-        self.path = path
+    One file per text: a long sentence costs its own vector only, and adding one never rewrites
+    the others.  Files are named by the text's SHA-256, written atomically; a damaged or foreign
+    file is only a cache miss."""
+
+    def __init__(self, folder: Path, dim: int | None = None):
+        self.folder = folder
+        self.dim = dim
         self._vectors: dict[str, np.ndarray] = {}
-        if path.exists():
+
+    def _file(self, text: str) -> Path:
+        return self.folder / f"{hashlib.sha256(text.encode('utf-8', 'surrogatepass')).hexdigest()[:32]}.npy"
+
+    def get(self, text: str) -> np.ndarray | None:
+        if text not in self._vectors:
             try:
-                with np.load(path, allow_pickle=False) as data:
-                    self._vectors = dict(zip(data["texts"].tolist(), data["vectors"]))
-            except Exception:  # a damaged cache is only a cache: rebuild it
-                self._vectors = {}
-
-    def __contains__(self, text: str) -> bool:
-        return text in self._vectors
-
-    def __getitem__(self, text: str) -> np.ndarray:
+                vector = np.load(self._file(text), allow_pickle=False)
+            except (OSError, ValueError):
+                return None
+            if vector.dtype != np.float32 or vector.ndim != 1 or (self.dim is not None and vector.shape[0] != self.dim):
+                return None
+            self._vectors[text] = vector
         return self._vectors[text]
 
     def add(self, texts: list[str], vectors: np.ndarray) -> None:
-        self._vectors.update(zip(texts, vectors))
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_suffix(f".{os.getpid()}.tmp.npz")
-        np.savez(tmp, texts=np.array(list(self._vectors), dtype=str), vectors=np.stack(list(self._vectors.values())))
-        os.replace(tmp, self.path)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        for text, vector in zip(texts, vectors):
+            vector = np.ascontiguousarray(vector, dtype=np.float32)
+            self._vectors[text] = vector
+            with atomic_output(self._file(text), "embedding cache entry") as tmp:
+                with open(tmp, "wb") as f:
+                    np.save(f, vector, allow_pickle=False)
 
 
 _LOADED: dict[tuple[str, str | None], TextEncoder] = {}

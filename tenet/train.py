@@ -31,6 +31,7 @@ from tenet.errors import TenetError
 from tenet.evaluate import run_episodes
 from tenet.experts import expert_tag
 from tenet.hypernet import HEAD_DTYPES, HyperConfig, TeNet
+from tenet.paths import check_output_path
 from tenet.policy import PolicySpec, TorchPolicy, batched_forward
 from tenet.suites import Suite, get_suite
 from tenet.text import TextEncoder, load_encoder
@@ -117,6 +118,15 @@ def check_config(config: TrainConfig) -> Suite:
     episodes = suite.default_episodes if config.episodes is None else config.episodes
     if config.steps <= 0 or episodes <= 0 or config.batch_per_task <= 0 or config.tasks_per_step <= 0:
         raise TenetError("--steps, --episodes, --batch-per-task and --tasks-per-step must be positive")
+    if config.cond_dim <= 0 or config.threads <= 0 or config.workers <= 0 or config.eval_episodes <= 0:
+        raise TenetError("--cond-dim, --threads, --workers and --eval-episodes must be positive")
+    if not (math.isfinite(config.lr) and config.lr > 0):
+        raise TenetError(f"--lr must be a positive number (got {config.lr})")
+    for flag, value in (("--weight-decay", config.weight_decay), ("--beta-nll", config.beta_nll),
+                        ("--text-noise", config.text_noise), ("--eval-every", config.eval_every)):
+        if not (math.isfinite(value) and value >= 0):
+            raise TenetError(f"{flag} must be >= 0 (got {value})")
+    parse_hidden(config.hidden)
     expert_tag(suite, config.expert)  # an expert the suite does not offer fails before any collection
     if config.head_dtype not in HEAD_DTYPES:
         raise TenetError(f"--head-dtype must be one of {', '.join(HEAD_DTYPES)} (got {config.head_dtype!r})")
@@ -133,9 +143,7 @@ def plan_run(config: TrainConfig, suite: Suite) -> tuple[list[str], Path]:
     out = Path(config.out or f"runs/{suite.name}-s{config.seed}.safetensors")
     if not config.out:
         out.parent.mkdir(parents=True, exist_ok=True)
-    if not out.parent.is_dir():
-        raise TenetError(f"output directory '{out.parent}' does not exist")
-    return tasks, out
+    return tasks, check_output_path(out, "--out")
 
 
 def plain_demos(config: TrainConfig, suite: Suite, tasks: list[str]) -> Demos:

@@ -17,7 +17,6 @@ import os
 import queue
 import time
 import zlib
-from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,14 +25,17 @@ import numpy as np
 from tqdm import tqdm
 
 from tenet.data.naming import dataset_id, resolve_tasks, shard_dir
-from tenet.data.store import SHARD_FORMAT, Demos, assemble, dataset_path, read_dataset, use_local_minari, write_npz_atomic
+from tenet.data.store import SHARD_FORMAT, SHARD_TEMPORARY, Demos, assemble, dataset_path, read_dataset, use_local_minari, write_npz_atomic
 from tenet.errors import TenetError
 from tenet.experts import expert_tag as suite_expert_tag
 from tenet.experts import make_expert
 from tenet.suites import as_suite, get_suite
+from tenet.workers import die_with_parent, remove_abandoned
 
 
-def _check_args(episodes_per_task: int, dart_sigma: float) -> None:
+def _check_args(episodes_per_task: int, dart_sigma: float, workers: int = 1) -> None:
+    if int(workers) < 1:
+        raise TenetError(f"workers must be >= 1 (got {workers})")
     if int(episodes_per_task) < 1:
         raise TenetError(f"episodes per task must be >= 1 (got {episodes_per_task})")
     if not (0.0 <= float(dart_sigma) < 10.0) or not np.isfinite(dart_sigma):
@@ -136,17 +138,27 @@ def collect_task(suite_name: str, task: str, episodes: int, dart_sigma: float, s
     return {"task": task, "success": ok, "mean_return": ret, "steps": steps, "seconds": seconds}
 
 
-def _collect_job(args: tuple) -> dict[str, Any]:
-    """Worker side: one task; each finished episode is reported on the queue (for the bar)."""
+_REPORTS: Any = None  # a worker's queue for finished episodes (set by _init_worker; None: no bar)
+
+
+def _init_worker(parent_pid: int, reports: Any) -> None:
+    """Pool initializer: die with the parent, one thread, and where to report episodes."""
+    global _REPORTS
+    die_with_parent(parent_pid)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    *job, queue = args
-    report = None if queue is None else (lambda task, ok: queue.put(task))
+    _REPORTS = reports
+
+
+def _collect_job(job: tuple) -> dict[str, Any]:
+    """Worker side: one task; each finished episode is reported on the queue (for the bar)."""
+    reports = _REPORTS
+    report = None if reports is None else (lambda task, ok: reports.put(task))
     return collect_task(*job, on_episode=report)
 
 
 @dataclass(frozen=True)
 class Guide:
-    """Per-task policies that steer the expert during collection (tenet/guided.py builds them).
+    """Per-task policies that steer the expert during collection (tenet/recipes/guided.py builds them).
 
     tag names the guided dataset: a hash of the policies' parameters, so the same policies find
     their cached data again and different ones never reuse it."""
@@ -162,7 +174,7 @@ def collect(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: i
     """Make sure the dataset exists (collect missing shards, assemble); return its Minari id.
     `expert`: "" for the suite's default expert, else one the suite offers (`tenet.experts.expert_tag`)."""
     s = as_suite(suite)
-    _check_args(episodes_per_task, dart_sigma)
+    _check_args(episodes_per_task, dart_sigma, workers)
     chosen = resolve_tasks(s, tasks)
     tag = guide.tag if guide is not None else ""
     expert_tag = suite_expert_tag(s, expert)
@@ -176,6 +188,7 @@ def collect(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: i
     if dataset_path(did).exists():
         return did
     shards = shard_dir(s, episodes_per_task, dart_sigma, seed, tag, expert_tag)  # versioned, like the dataset
+    remove_abandoned(shards, SHARD_TEMPORARY)  # shards half-written by a killed worker
     missing = [t for t in chosen if not (shards / f"{t}.npz").exists()]
     if missing:
         _collect_shards(s.name, missing, episodes_per_task, float(dart_sigma), int(seed), shards,
@@ -225,11 +238,10 @@ def _collect_parallel(jobs: list[tuple], workers: int, progress: bool, bar, post
     minutes of MPPI, so workers report every episode through a queue, not just every task.
     """
     ctx = mp.get_context("spawn")
-    with ExitStack() as stack:
-        q = stack.enter_context(ctx.Manager()).Queue() if progress else None
-        pool = stack.enter_context(ctx.Pool(min(workers, len(jobs))))
+    q = ctx.Queue() if progress else None  # handed to the workers when they start (no manager process)
+    with ctx.Pool(min(workers, len(jobs)), initializer=_init_worker, initargs=(os.getpid(), q)) as pool:
         finished: list[dict[str, Any]] = []  # appended by the pool's result thread
-        handles = [pool.apply_async(_collect_job, ((*job, q),), callback=finished.append) for job in jobs]
+        handles = [pool.apply_async(_collect_job, (job,), callback=finished.append) for job in jobs]
         shown = 0
         while shown < len(jobs):
             _drain(q, bar, timeout=0.5)

@@ -29,7 +29,7 @@ import os
 import shutil
 import tempfile
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -43,8 +43,11 @@ from tenet.data.naming import NAMESPACE
 from tenet.errors import TenetError
 from tenet.paths import cache_dir
 from tenet.suites import as_suite
+from tenet.suites.registry import TASK_ENV_ID
+from tenet.workers import remove_abandoned, temporary_prefix
 
 SHARD_FORMAT = 1
+SHARD_TEMPORARY = ".tmp-"  # a shard being written: .tmp-<pid>-<task>....tmp
 
 
 def minari_root() -> Path:
@@ -76,7 +79,7 @@ class Demos:
 
 def write_npz_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=temporary_prefix(SHARD_TEMPORARY) + path.stem, suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
             np.savez(fh, **arrays)
@@ -133,7 +136,8 @@ def assemble(minari, suite, did: str, tasks: list[str], shards: Path, episodes: 
                 },
             ))
     final = dataset_path(did)
-    tmp_root = Path(tempfile.mkdtemp(dir=cache_dir(), prefix="minari-tmp-"))
+    remove_abandoned(cache_dir(), "minari-tmp-")  # left by a run killed while assembling
+    tmp_root = Path(tempfile.mkdtemp(dir=cache_dir(), prefix=temporary_prefix("minari-tmp-")))
     try:
         os.environ["MINARI_DATASETS_PATH"] = str(tmp_root)
         with warnings.catch_warnings():  # minari nags about unset author e-mail, env spec, ...
@@ -157,6 +161,9 @@ def _create(minari, did, buffers, suite, tasks, episodes, sigma, seed, guide_tag
     minari.create_dataset_from_buffers(
         dataset_id=did,
         buffer=buffers,
+        # the env of the first task: each episode's options name its own task and variation
+        env=replace(gym.spec(TASK_ENV_ID), kwargs={"suite": suite.name, "task": tasks[0], "split": "train",
+                                                   "variation": 0}),
         observation_space=gym.spaces.Box(-np.inf, np.inf, (suite.obs_dim,), np.float64),
         action_space=gym.spaces.Box(-1.0, 1.0, (suite.act_dim,), np.float32),
         algorithm_name=(expert_tag or suite.expert_name) + (f"+guide{guide_tag}" if guide_tag else "")

@@ -21,7 +21,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -32,6 +31,7 @@ from safetensors import SafetensorError, safe_open
 from safetensors.numpy import load_file, save_file
 
 from tenet.errors import TenetError
+from tenet.paths import atomic_output
 from tenet.suites.locomotion.symmetry import rotate_ant_observations
 
 FORMAT = "tenet-ppo-expert"
@@ -87,14 +87,8 @@ def save_expert(path: str | Path, weights: list[np.ndarray], obs_mean: np.ndarra
     tensors["obs_var"] = np.asarray(obs_var, np.float64)
     meta = {_META_KEY: json.dumps({"format": FORMAT, "format_version": FORMAT_VERSION, **config}, sort_keys=True)}
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")  # same directory: the rename is atomic
-    try:
+    with atomic_output(path, "expert file") as tmp:
         save_file(tensors, str(tmp), metadata=meta)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 

@@ -6,10 +6,10 @@ display is required; the file is written to a temporary name and moved in place.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 from tenet.errors import TenetError
+from tenet.paths import atomic_output, check_output_path
 
 FORMATS = ("png", "pdf", "svg")
 _MARKERS = ("o", "s", "^", "D")
@@ -31,8 +31,7 @@ def check_plot_path(path: str) -> Path:
     p = Path(path).expanduser()
     if p.suffix.lower().lstrip(".") not in FORMATS:
         raise TenetError(f"plot file '{path}' must end in {', '.join('.' + f for f in FORMATS)}")
-    if not p.resolve().parent.is_dir():
-        raise TenetError(f"output directory '{p.resolve().parent}' does not exist")
+    check_output_path(p, "plot file")
     _pyplot()
     return p
 
@@ -87,11 +86,9 @@ def velocity_plot(results: dict, path: str) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
-    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
     try:
-        fig.savefig(tmp, format=p.suffix.lower().lstrip("."))
-        os.replace(tmp, p)
+        with atomic_output(p, "plot file") as tmp:
+            fig.savefig(tmp, format=p.suffix.lower().lstrip("."))
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)
     return p

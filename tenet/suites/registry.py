@@ -10,6 +10,8 @@ from __future__ import annotations
 import importlib
 from functools import lru_cache
 
+import gymnasium as gym
+
 from tenet.errors import TenetError
 from tenet.suites.base import Suite
 
@@ -23,6 +25,10 @@ SUITES: dict[str, str] = {
 }
 
 SUITE_NAMES = tuple(SUITES)
+
+TASK_ENV_ID = "tenet/SuiteTask-v0"
+"""One task of any suite as a Gymnasium env (kwargs suite, task, split, variation): what a dataset's
+env spec names, so Minari's recover_environment() rebuilds it."""
 
 
 def suite_class(name: str) -> type[Suite]:
@@ -43,3 +49,14 @@ def get_suite(name: str) -> Suite:
 def as_suite(suite: Suite | str) -> Suite:
     """A Suite, given one or its name (library functions accept both)."""
     return suite if isinstance(suite, Suite) else get_suite(str(suite))
+
+
+def make_task_env(suite: str, task: str, split: str = "train", variation: int = 0) -> gym.Env:
+    """The Gymnasium entry point of TASK_ENV_ID."""
+    return get_suite(suite).make_env(task, split, int(variation))
+
+
+def register_task_env() -> None:
+    """Register TASK_ENV_ID with Gymnasium (idempotent)."""
+    if TASK_ENV_ID not in gym.registry:
+        gym.register(id=TASK_ENV_ID, entry_point="tenet.suites.registry:make_task_env", disable_env_checker=True)
