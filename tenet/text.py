@@ -187,10 +187,15 @@ def load_encoder(name_or_path: str = DEFAULT_ENCODER, pooling: str | None = None
 
 
 def check_instruction(text: str) -> str:
-    """Strip an instruction and refuse an empty one."""
+    """Strip an instruction and refuse an empty one or one that is not valid text (bytes that are
+    not UTF-8 reach Python as unpaired surrogates)."""
     text = " ".join(text.split())
     if not text:
         raise TenetError("the instruction is empty")
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        raise TenetError("the instruction is not valid UTF-8 text") from None
     return text
 
 

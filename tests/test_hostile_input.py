@@ -297,3 +297,28 @@ def test_embedding_cache_is_one_file_per_text_and_never_rewrites_others(tmp_path
     assert (after.st_ino, after.st_mtime_ns) == (before.st_ino, before.st_mtime_ns)
     np.testing.assert_array_equal(z[1], encoder.embed(["open the drawer"])[0])
     assert torch.isfinite(torch.from_numpy(z)).all()
+
+
+# ---- text that is not text, and text that would steer the terminal ---------------------------------
+
+def test_instruction_that_is_not_utf8_is_one_line(random_ckpt):
+    proc = subprocess.run([sys.executable.encode(), b"-m", b"tenet.cli.evaluate", b"--checkpoint",
+                           str(random_ckpt).encode(), b"--task", b"reach-v3", b"--instruction", b"\xff\xfe"],
+                          capture_output=True, text=True, timeout=120)
+    one_line_error(proc, "not valid UTF-8")
+
+
+def test_errors_and_warnings_escape_control_and_bidi_characters(capsys):
+    from tenet.cli import printable, run_main, warn
+
+    assert printable("a\x1b[31mb\u202ec\u2066d\udcff") == "a\\x1b[31mb\\u202ec\\u2066d\\udcff"
+    assert printable("90° é\tok") == "90° é\tok"
+    warn("tenet-x", "nearest \u202eevil")
+
+    def body(argv):
+        raise TenetError("checkpoint text \x1b]0;owned\x07 here")
+
+    with pytest.raises(SystemExit) as code:
+        run_main(body, "tenet-x", [])
+    err = capsys.readouterr().err
+    assert code.value.code == 2 and "\x1b" not in err and "\u202e" not in err and "\\x1b]0;owned\\x07" in err

@@ -5,14 +5,29 @@ imports torch, transformers or MuJoCo."""
 from __future__ import annotations
 
 import sys
+import unicodedata
 from typing import Callable, NoReturn
 
 from tenet.errors import TenetError
 
 
+def printable(text: str) -> str:
+    """`text` safe for a terminal: control, format (bidi overrides) and unpaired-surrogate
+    characters become \\x / \\u escapes, so a sentence or a checkpoint's text cannot move the
+    cursor, recolour the screen or reorder what follows it."""
+    out = []
+    for ch in text:
+        if ch in "\t" or not (unicodedata.category(ch) in ("Cc", "Cf", "Cs", "Co", "Cn", "Zl", "Zp")):
+            out.append(ch)
+        else:
+            code = ord(ch)
+            out.append(f"\\x{code:02x}" if code < 0x100 else f"\\u{code:04x}")
+    return "".join(out)
+
+
 def warn(prog: str, message: str) -> None:
     """Print a one-line warning to stderr (used for truncation, extrapolation, ...)."""
-    print(f"{prog}: warning: {message}", file=sys.stderr, flush=True)
+    print(f"{prog}: warning: {printable(message)}", file=sys.stderr, flush=True)
 
 
 def limit_threads(threads: int = 1) -> None:
@@ -34,7 +49,7 @@ def run_main(main: Callable[[list[str] | None], int | None], prog: str, argv: li
     try:
         code = main(argv)
     except TenetError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr, flush=True)
+        print(f"{prog}: error: {printable(str(exc))}", file=sys.stderr, flush=True)
         sys.exit(2)
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr, flush=True)
