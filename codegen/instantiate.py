@@ -109,7 +109,7 @@ def instantiate(ckpt, sentence: str, embedding: np.ndarray | None = None, encode
     if embedding is None:
         embedding = embed_sentence(ckpt, sentence, encoder, prog)
     embedding = np.asarray(embedding, dtype=np.float32).reshape(-1)
-    flat = np.ascontiguousarray(ckpt.instantiate(embedding[None, :])[0], dtype=np.float32)
+    flat = np.ascontiguousarray(ckpt.instantiate(embedding[None, :], [sentence])[0], dtype=np.float32)
     return from_flat(ckpt, flat, sentence=sentence, embedding=embedding, encoder=encoder)
 
 

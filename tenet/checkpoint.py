@@ -24,6 +24,7 @@ from tenet.paths import atomic_output
 from tenet.hypernet import HEAD_DTYPES, HyperConfig, TeNet
 from tenet.policy import PolicySpec
 from tenet.pretrained import SHIPPED, default_checkpoint_path
+from tenet.quantities import QuantitySlot, feature_dim, read_slots, sentence_features, spec_from_dict
 
 FORMAT = "tenet-checkpoint"
 FORMAT_VERSION = 1
@@ -71,16 +72,31 @@ class Checkpoint:
     def command(self) -> str:
         return self.config.get("command", "")
 
-    def instantiate(self, embeddings: np.ndarray) -> np.ndarray:
-        """Text embeddings (k, d) -> flat policy parameters (k, P) float32: one run of g and h."""
+    @property
+    def quantity_slots(self) -> tuple[QuantitySlot, ...]:
+        """The numbers this checkpoint reads from a sentence beside its embedding (empty: none)."""
+        return spec_from_dict(self.config["quantities"]) if "quantities" in self.config else ()
+
+    def quantities(self, sentence: str) -> np.ndarray:
+        """The slot values a sentence gives this checkpoint (NaN where it names none)."""
+        return read_slots(sentence, self.quantity_slots)
+
+    def instantiate(self, embeddings: np.ndarray, sentences: list[str] | None = None) -> np.ndarray:
+        """Text embeddings (k, d) -> flat policy parameters (k, P) float32: one run of g and h.
+        A checkpoint that reads quantities needs the k sentences too."""
         embeddings = np.asarray(embeddings, dtype=np.float32)
         if embeddings.ndim != 2 or embeddings.shape[1] != self.model.cfg.embed_dim:
             raise TenetError(
                 f"embedding width {embeddings.shape[-1]} does not match the checkpoint's encoder "
                 f"width {self.model.cfg.embed_dim} (encoder {self.encoder})"
             )
+        q = None
+        if self.model.cfg.quantity_dim:
+            if sentences is None or len(sentences) != len(embeddings):
+                raise TenetError("this checkpoint reads the numbers of each sentence: give the sentences too")
+            q = torch.from_numpy(sentence_features(list(sentences), self.quantity_slots))
         with torch.no_grad():
-            theta, _ = self.model(torch.from_numpy(embeddings))
+            theta, _ = self.model(torch.from_numpy(embeddings), q)
         return theta.numpy().astype(np.float32)
 
 
@@ -227,6 +243,15 @@ def read_config(path: Path, meta: dict) -> tuple[dict, PolicySpec, HyperConfig]:
         raise bad("hyper_config offset_scale / log_std_min / log_std_max must be finite numbers")
     if hc.get("head_dtype", "float32") not in HEAD_DTYPES:
         raise bad(f"hyper_config head_dtype {hc.get('head_dtype')!r}")
+    quantity_dim = hc.get("quantity_dim", 0)
+    if not (_size(quantity_dim) or quantity_dim == 0):
+        raise bad("hyper_config quantity_dim must be a non-negative integer")
+    if quantity_dim or "quantities" in config:
+        if not isinstance(config.get("quantities"), dict):
+            raise bad("quantity_dim without a quantities spec")
+        slots = spec_from_dict(config["quantities"])  # a newer spec: one line, "upgrade TeNet"
+        if feature_dim(slots) != quantity_dim:
+            raise bad(f"its quantities give {feature_dim(slots)} features, hyper_config says {quantity_dim}")
     return config, PolicySpec.from_dict(ps), HyperConfig.from_dict(hc)
 
 

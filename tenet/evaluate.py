@@ -33,10 +33,12 @@ import numpy as np
 from tqdm import tqdm
 
 from tenet.checkpoint import Checkpoint, load_checkpoint
+from tenet.cli import warn
 from tenet.cli.options import option
 from tenet.errors import TenetError
 from tenet.paths import check_output_path, write_atomic
 from tenet.policy import TorchPolicy
+from tenet.quantities import describe, outside_range
 from tenet.recipes.plot import check_plot_path
 from tenet.runtime import limit_threads
 from tenet.suites import Suite, get_suite
@@ -174,7 +176,9 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
     if args.instruction is not None:
         suite.check_task(args.task)
         tasks = [args.task]
-        sentence_sets = {"custom": {args.task: [check_instruction(args.instruction)]}}
+        sentence = check_instruction(args.instruction)
+        sentence_sets = {"custom": {args.task: [sentence]}}
+        report_quantities(ckpt, sentence)
     else:
         tasks = list(suite.test_tasks)
         if args.tasks:
@@ -259,6 +263,7 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
             "encoder": encoder.id, "levels": list(sentence_sets), "episodes": args.episodes,
             "seed": args.seed, "backend": args.backend, "precision": args.precision, "split": "test",
             "workers": args.workers,
+            "quantities": [s.name for s in ckpt.quantity_slots] or "off",
             "instruction": args.instruction, "task": args.task,
             "command": command,
             **({"metric": "return", "max_steps": suite.max_steps} if by_return else {}),
@@ -268,6 +273,21 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
         eval_seconds=round(time.time() - started, 1),
     )
     return results
+
+
+def report_quantities(ckpt: Checkpoint, sentence: str) -> None:
+    """For a checkpoint that reads numbers: what it read from a free-form sentence (a malformed or
+    conflicting number is an error), and a warning for a number missing or beyond training."""
+    slots = ckpt.quantity_slots
+    if not slots:
+        return
+    values = ckpt.quantities(sentence)
+    print(f"{PROG}: quantities read: {describe(values, slots)}", file=sys.stderr, flush=True)
+    for note in outside_range(values, slots):
+        warn(PROG, f"{note}: the policy extrapolates")
+    missing = [s.name for s, v in zip(slots, values) if not np.isfinite(v)]
+    if missing:
+        warn(PROG, f"the instruction names no {', '.join(missing)}: the policy sees it as absent")
 
 
 @dataclass
@@ -299,7 +319,7 @@ def run_job(job: Job) -> dict:
     """Roll out one cell: sentence e mod n and test variation e mod n_variations for episode e."""
     ckpt = _checkpoint(job.checkpoint)
     suite = get_suite(job.suite)
-    thetas = ckpt.instantiate(job.embeddings)
+    thetas = ckpt.instantiate(job.embeddings, job.texts)
     n = len(job.texts)
     torch_policies = [TorchPolicy(ckpt.spec, th, ckpt.obs_mean, ckpt.obs_std) for th in thetas]
     max_delta = {"torch": 0.0, "reference": 0.0}

@@ -33,6 +33,8 @@ class HyperConfig:
     log_std_max: float = 1.0
     head_dtype: str = "float32"  # how the head is stored: float32, or float16 for twice the cond_dim
     # in the same bytes (the trained head is rounded to float16 before the final evaluation and save)
+    quantity_dim: int = 0  # width of the quantity features read from the sentence (tenet/quantities.py),
+    # concatenated to z before g; 0: the text embedding alone (the paper's TeNet)
 
     def __post_init__(self) -> None:
         if self.head_dtype not in HEAD_DTYPES:
@@ -51,6 +53,7 @@ class HyperConfig:
             log_std_min=float(d["log_std_min"]),
             log_std_max=float(d["log_std_max"]),
             head_dtype=str(d.get("head_dtype", "float32")),  # format-1 checkpoints before Dec 13 lack it
+            quantity_dim=int(d.get("quantity_dim", 0)),  # checkpoints before Dec 18 have none
         )
 
 
@@ -61,7 +64,7 @@ class TeNet(nn.Module):
         super().__init__()
         self.spec, self.cfg = spec, cfg
         self.projection = nn.Sequential(
-            nn.Linear(cfg.embed_dim, cfg.proj_hidden),
+            nn.Linear(cfg.embed_dim + cfg.quantity_dim, cfg.proj_hidden),
             nn.ReLU(),
             nn.Linear(cfg.proj_hidden, cfg.cond_dim),
             nn.LayerNorm(cfg.cond_dim),  # unit-scale conditioning whatever the encoder's norm
@@ -86,9 +89,19 @@ class TeNet(nn.Module):
         nn.init.zeros_(self.log_std_head.weight)
         nn.init.constant_(self.log_std_head.bias, -1.0)
 
-    def forward(self, z: Tensor) -> tuple[Tensor, Tensor]:
-        """z (T, embed_dim) -> theta (T, P), log_std (T, act_dim). One call per task, not per sample."""
-        c = self.projection(z)  # (T, cond_dim)
+    def condition(self, z: Tensor, q: Tensor | None = None) -> Tensor:
+        """g: z (T, embed_dim) and the quantity features q (T, quantity_dim) -> c (T, cond_dim)."""
+        if self.cfg.quantity_dim:
+            if q is None or q.shape[-1] != self.cfg.quantity_dim:
+                raise TenetError(f"this hypernetwork reads {self.cfg.quantity_dim} quantity features beside the "
+                                 f"text embedding; none or the wrong number were given")
+            z = torch.cat([z, q], dim=-1)  # (T, embed_dim + quantity_dim)
+        return self.projection(z)
+
+    def forward(self, z: Tensor, q: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """z (T, embed_dim) [+ q (T, quantity_dim)] -> theta (T, P), log_std (T, act_dim). One call per
+        task, not per sample."""
+        c = self.condition(z, q)  # (T, cond_dim)
         theta = self.base + self.head(c)  # (T, P)
         log_std = self.log_std_head(c).clamp(self.cfg.log_std_min, self.cfg.log_std_max)  # (T, act)
         return theta, log_std

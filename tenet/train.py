@@ -33,6 +33,7 @@ from tenet.experts import expert_tag
 from tenet.hypernet import HEAD_DTYPES, HyperConfig, TeNet
 from tenet.paths import check_output_path
 from tenet.policy import PolicySpec, TorchPolicy, batched_forward
+from tenet.quantities import QuantitySlot, feature_dim, fitted_slots, sentence_features, spec_to_dict
 from tenet.suites import Suite, get_suite
 from tenet.text import TextEncoder, load_encoder
 
@@ -73,6 +74,9 @@ class TrainConfig:
                                   "the gradient; beta > 0 counters that")
     text_noise: float = option(0.0, "std of Gaussian noise added to the unit text embedding during training "
                                     "(paraphrase robustness)")
+    quantities: str = option("off", "on: read the numbers of each sentence (speed, heading, goal position; "
+                                    "tenet/quantities.py) and feed them beside the embedding into g; off: the text "
+                                    "embedding alone", choices=("off", "on"))
     eval_every: int = option(5000, "steps between quick held-out evaluations (0 = off)")
     eval_episodes: int = option(2, "episodes per task in a quick evaluation")
     threads: int = option(1, "torch threads (one is fastest for these sizes on 2 cores)")
@@ -127,6 +131,9 @@ def check_config(config: TrainConfig) -> Suite:
         if not (math.isfinite(value) and value >= 0):
             raise TenetError(f"{flag} must be >= 0 (got {value})")
     parse_hidden(config.hidden)
+    if config.quantities == "on" and not suite.quantity_slots:
+        raise TenetError(f"--quantities on: the sentences of {suite.name} carry no quantities "
+                         f"(suites with numbers: cheetah-vel, ant-dir, ml1-pick-place)")
     expert_tag(suite, config.expert)  # an expert the suite does not offer fails before any collection
     if config.head_dtype not in HEAD_DTYPES:
         raise TenetError(f"--head-dtype must be one of {', '.join(HEAD_DTYPES)} (got {config.head_dtype!r})")
@@ -192,16 +199,23 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
     train_embeddings = encoder.embed(train_texts, prog=PROG)
     texts_of_task = [np.array([i for i, tt in enumerate(train_text_tasks) if tt == t]) for t in tasks]
     emb_t = torch.from_numpy(train_embeddings)
+    # the numbers each training sentence names, as features beside its embedding (--quantities on)
+    slots = fitted_slots(suite.quantity_slots, train_texts) if args.quantities == "on" else ()
+    q_t = torch.from_numpy(sentence_features(train_texts, slots))  # (texts, quantity_dim)
 
     # ---- model --------------------------------------------------------------------------------
     spec = PolicySpec(obs_dim=suite.obs_dim, act_dim=suite.act_dim, hidden=parse_hidden(args.hidden))
-    model = TeNet(spec, HyperConfig(embed_dim=encoder.dim, cond_dim=args.cond_dim, head_dtype=args.head_dtype))
+    model = TeNet(spec, HyperConfig(embed_dim=encoder.dim, cond_dim=args.cond_dim, head_dtype=args.head_dtype,
+                                    quantity_dim=feature_dim(slots)))
     optim = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     print(
         f"{PROG}: suite {suite.name}, {len(tasks)} tasks, {len(demos.obs)} demo states, "
         f"{len(train_texts)} training descriptions, encoder {encoder.id} ({encoder.dim}-d)",
         flush=True,
     )
+    if slots:
+        print(f"{PROG}: quantities {', '.join(f'{s.name} ({s.unit}, trained {s.low:g}..{s.high:g})' for s in slots)} "
+              f"read from each sentence: {feature_dim(slots)} features beside the embedding", flush=True)
     print(
         f"{PROG}: generated policy {spec.describe()}: {spec.param_count} parameters, "
         f"{4 * spec.param_count} bytes float32; hypernetwork {model.generator_param_count()} parameters",
@@ -225,7 +239,7 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
             z = z + args.text_noise * torch.randn(z.shape)
         x = obs_t[sample_rows]  # (T, B, obs_dim)
         y = label_t[sample_rows]  # (T, B, act_dim)
-        theta, log_std = model(z)  # (T, P), (T, act_dim)
+        theta, log_std = model(z, q_t[text_rows] if slots else None)  # (T, P), (T, act_dim)
         mean = batched_forward(spec, theta, x)  # (T, B, act_dim)
         inv_var = torch.exp(-2.0 * log_std).unsqueeze(1)  # (T, 1, act_dim)
         nll = 0.5 * (y - mean).pow(2) * inv_var + log_std.unsqueeze(1) + 0.5 * math.log(2 * math.pi)
@@ -242,7 +256,7 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
         if step % 500 == 0 or step == args.steps - 1:
             history.append({"step": step, "loss/nll": round(running, 5), "loss/mse": round(mse, 6)})
         if args.eval_every and (step + 1) % args.eval_every == 0 and step + 1 < args.steps:
-            quick = quick_eval(model, suite, encoder, obs_mean, obs_std, args.eval_episodes, args.seed, tasks)
+            quick = quick_eval(model, suite, encoder, obs_mean, obs_std, args.eval_episodes, args.seed, tasks, slots)
             history[-1][f"eval/{suite.metric}"] = quick
             tqdm.write(f"{PROG}: step {step + 1}: held-out {suite.metric} {quick:.3f} (l0_test, "
                        f"{args.eval_episodes} ep/task)", file=sys.stderr)
@@ -261,14 +275,15 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
         out, model, suite=suite.name, encoder=encoder.id, pooling=encoder.pooling,
         obs_mean=obs_mean, obs_std=obs_std, train_texts=train_texts, train_text_tasks=train_text_tasks,
         train_embeddings=train_embeddings, command=command, metrics=metrics,
-        extra={"train_args": {**asdict(args), **(recipe_args or {})}, "task_names": tasks},
+        extra={"train_args": {**asdict(args), **(recipe_args or {})}, "task_names": tasks,
+               **({"quantities": spec_to_dict(slots)} if slots else {})},
     )
     print(f"{PROG}: trained {args.steps} steps in {train_seconds:.0f} s, final NLL {running:.4f}; wrote {out}")
     return out
 
 
 def quick_eval(model: TeNet, suite: Suite, encoder: TextEncoder, obs_mean: np.ndarray, obs_std: np.ndarray,
-               episodes: int, seed: int, model_tasks: list[str]) -> float:
+               episodes: int, seed: int, model_tasks: list[str], slots: tuple[QuantitySlot, ...] = ()) -> float:
     """Mean success (or return, by the suite's metric) over held-out L0 sentences and test
     variations, a few episodes per task."""
     was_training = model.training
@@ -278,7 +293,8 @@ def quick_eval(model: TeNet, suite: Suite, encoder: TextEncoder, obs_mean: np.nd
     for task in tasks:
         texts = suite.descriptions(task, "l0_test")
         with torch.no_grad():
-            theta, _ = model(torch.from_numpy(encoder.embed(texts, prog=PROG)))
+            q = torch.from_numpy(sentence_features(texts, slots)) if slots else None
+            theta, _ = model(torch.from_numpy(encoder.embed(texts, prog=PROG)), q)
         policies = [TorchPolicy(model.spec, th, obs_mean, obs_std) for th in theta.numpy()]
         results = run_episodes(suite, task, [policies[e % len(policies)].act for e in range(episodes)], seed=seed)
         rates.append(np.mean([r[suite.metric] for r in results]))

@@ -75,9 +75,9 @@ def guide_from_checkpoint(checkpoint: str | Path, suite: Suite, tasks: list[str]
     obs_std = np.ascontiguousarray(ckpt.obs_std, dtype=np.float32)
     digest = hashlib.sha256()
     priors = {}
-    for task, z in zip(tasks, embeddings):
+    for task, sentence, z in zip(tasks, sentences, embeddings):
         # one task per call, as the exporter instantiates: the guide's tag hashes these exact bits
-        flat = np.ascontiguousarray(ckpt.instantiate(z[None, :])[0], dtype=np.float32)
+        flat = np.ascontiguousarray(ckpt.instantiate(z[None, :], [sentence])[0], dtype=np.float32)
         if not np.all(np.isfinite(flat)):
             raise TenetError(f"the guide checkpoint gives non-finite policy weights for {task}")
         for arr in (flat, obs_mean, obs_std):

@@ -12,6 +12,7 @@ from importlib import resources
 from typing import Any
 
 from tenet.errors import TenetError
+from tenet.quantities import QuantitySlot
 from tenet.suites.metrics import summarize_returns, summarize_success
 
 LEVELS = ("l0", "l0_test", "l1", "l2")
@@ -62,6 +63,9 @@ class Suite:
     """The number a task's sentence carries when its goal is one: "velocity" (m/s, Cheetah-Vel) or
     "heading" (degrees, Ant-Dir); evaluation then reports how well it was followed (`summarize`)
     and the text probe reads it off the embedding."""
+    quantity_slots: tuple[QuantitySlot, ...] = ()
+    """The numbers the suite's sentences carry (tenet/quantities.py), read beside the embedding by
+    `tenet-train --quantities on`."""
     yaw_symmetric: bool = False
     """Ant-Dir: each task is a heading on a flat floor, so a state rotated about the vertical is as
     good for the rotated heading (tenet-train --rotate, suites/locomotion/symmetry.py)."""

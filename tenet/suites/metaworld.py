@@ -48,6 +48,7 @@ import numpy as np
 from metaworld.types import Task
 
 from tenet.errors import TenetError
+from tenet.quantities import QuantitySlot
 from tenet.paths import cache_dir
 from tenet.suites.base import Suite, load_descriptions
 
@@ -289,6 +290,8 @@ class ML1PickPlaceSuite(MetaWorldSuite):
     """ML1 Pick-Place: 50 goals, 5 held out; the goal is hidden and carried by the sentence."""
 
     goal_hidden = True
+    quantity_slots = (QuantitySlot("x", "length", "cm", "x"), QuantitySlot("y", "length", "cm", "y"),
+                      QuantitySlot("z", "length", "cm", "z"))
 
     def __init__(self):
         self.name = "ml1-pick-place"

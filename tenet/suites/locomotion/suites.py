@@ -51,6 +51,7 @@ import gymnasium as gym
 import numpy as np
 
 from tenet.errors import TenetError
+from tenet.quantities import QuantitySlot
 from tenet.suites.base import Suite, load_descriptions
 from tenet.suites.metrics import summarize_returns
 from tenet.suites.locomotion.envs import (
@@ -242,6 +243,7 @@ class CheetahVelSuite(LocomotionSuite):
         super().__init__("cheetah-vel", list(VEL_TARGETS), names, VEL_TEST_INDICES)
 
     goal_quantity = "velocity"
+    quantity_slots = (QuantitySlot("velocity", "speed", "m/s"),)
     velocity_key = "x_velocity"  # the env's info entry holding the step's forward velocity
 
     def rollout_options(self) -> dict[str, Any]:
@@ -304,6 +306,7 @@ class AntDirSuite(LocomotionSuite):
     descriptions_file = "ant-dir.json"
     yaw_symmetric = True
     goal_quantity = "heading"
+    quantity_slots = (QuantitySlot("heading", "angle", "deg"),)
 
     def rollout_options(self) -> dict[str, Any]:
         return {"track_heading": True}
