@@ -200,6 +200,8 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
     if ood is not None and not (np.isfinite(ood) and ood > 0):
         raise TenetError(f"--ood-velocity must be a positive speed in m/s (got {ood})")
     encoder = load_encoder(args.encoder or ckpt.encoder, ckpt.pooling)
+    print(f"{PROG}: checkpoint {ckpt.path.name}: grounding {variant(ckpt)}, quantities "
+          f"{', '.join(s.name for s in ckpt.quantity_slots) or 'off'}", file=sys.stderr, flush=True)
 
     def instructed(task: str, texts: list[str]) -> float | None:
         """What the sentences ask for (the suite's number); its own for a free-form instruction."""
@@ -263,7 +265,7 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
             "encoder": encoder.id, "levels": list(sentence_sets), "episodes": args.episodes,
             "seed": args.seed, "backend": args.backend, "precision": args.precision, "split": "test",
             "workers": args.workers,
-            "quantities": [s.name for s in ckpt.quantity_slots] or "off",
+            "quantities": [s.name for s in ckpt.quantity_slots] or "off", "grounding": variant(ckpt),
             "instruction": args.instruction, "task": args.task,
             "command": command,
             **({"metric": "return", "max_steps": suite.max_steps} if by_return else {}),
@@ -273,6 +275,18 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
         eval_seconds=round(time.time() - started, 1),
     )
     return results
+
+
+def variant(ckpt: Checkpoint) -> str:
+    """How the checkpoint was grounded: "none", or e.g. "contrastive (weight 0.1, temperature 0.1)"."""
+    args = ckpt.config.get("train_args", {})
+    kind = args.get("grounding", "none")
+    if kind == "none":
+        return "none"
+    settings = f"weight {args.get('ground_weight')}"
+    if kind == "contrastive":
+        settings += f", temperature {args.get('temperature')}"
+    return f"{kind} ({settings})"
 
 
 def report_quantities(ckpt: Checkpoint, sentence: str) -> None:

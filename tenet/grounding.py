@@ -44,8 +44,9 @@ class GroundingOptions:
     ground_weight: float = option(0.1, "lambda_g: weight of the grounding loss beside the BC loss")
     temperature: float = option(0.1, "beta: InfoNCE temperature of the contrastive grounding (cosine similarity / "
                                      "beta)")
-    ground_window: int = option(20, "consecutive expert steps per trajectory window")
-    ground_width: int = option(128, "width of the trajectory encoder's transformer (a multiple of 4 heads)")
+    ground_window: int = option(10, "consecutive expert steps per trajectory window")
+    ground_width: int = option(64, "width of the trajectory encoder's transformer (a multiple of 4 heads); 64 "
+                                   "wide and 10-step windows keep grounding's cost per step near half a BC step")
     ground_layers: int = option(2, "transformer layers of the trajectory encoder")
     ground_windows: int = option(4, "trajectory windows per task per step")
 

@@ -101,7 +101,10 @@ class TeNet(nn.Module):
     def forward(self, z: Tensor, q: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """z (T, embed_dim) [+ q (T, quantity_dim)] -> theta (T, P), log_std (T, act_dim). One call per
         task, not per sample."""
-        c = self.condition(z, q)  # (T, cond_dim)
+        return self.generate(self.condition(z, q))
+
+    def generate(self, c: Tensor) -> tuple[Tensor, Tensor]:
+        """h: c (T, cond_dim) -> theta (T, P), log_std (T, act_dim)."""
         theta = self.base + self.head(c)  # (T, P)
         log_std = self.log_std_head(c).clamp(self.cfg.log_std_min, self.cfg.log_std_max)  # (T, act)
         return theta, log_std

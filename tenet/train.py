@@ -30,6 +30,7 @@ from tenet.data.store import Demos
 from tenet.errors import TenetError
 from tenet.evaluate import run_episodes
 from tenet.experts import expert_tag
+from tenet.grounding import EpisodeIndex, GroundingHead, GroundingOptions, grounding_loss, sample_windows
 from tenet.hypernet import HEAD_DTYPES, HyperConfig, TeNet
 from tenet.paths import check_output_path
 from tenet.policy import PolicySpec, TorchPolicy, batched_forward
@@ -162,22 +163,23 @@ def plain_demos(config: TrainConfig, suite: Suite, tasks: list[str]) -> Demos:
 
 
 def train(config: TrainConfig, command: str, augment: Augment | None = None,
-          recipe_args: dict[str, Any] | None = None) -> Path:
+          recipe_args: dict[str, Any] | None = None, grounding: GroundingOptions | None = None) -> Path:
     """Plain behaviour cloning: config -> data -> model -> loop -> save (one fit)."""
     suite = check_config(config)
     tasks, out = plan_run(config, suite)
     encoder = load_encoder(config.encoder, config.pooling)
     return fit(config, command, suite, tasks, encoder, plain_demos(config, suite, tasks), out, augment=augment,
-               recipe_args=recipe_args)
+               recipe_args=recipe_args, grounding=grounding)
 
 
 def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder: TextEncoder, demos: Demos,
         out: Path, round_info: dict | None = None, augment: Augment | None = None,
-        recipe_args: dict[str, Any] | None = None) -> Path:
+        recipe_args: dict[str, Any] | None = None, grounding: GroundingOptions | None = None) -> Path:
     """Fit a fresh hypernetwork to `demos` and save it: model, loop, save.
 
     augment: a transform of the demos first; recipe_args: the recipes' options, recorded beside
-    `args` in the checkpoint's train_args."""
+    `args` in the checkpoint's train_args; grounding: align g(z) with the task's expert trajectories
+    (Grounded TeNet, tenet/grounding.py) beside the BC loss."""
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
     source_states = len(demos)
@@ -207,7 +209,18 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
     spec = PolicySpec(obs_dim=suite.obs_dim, act_dim=suite.act_dim, hidden=parse_hidden(args.hidden))
     model = TeNet(spec, HyperConfig(embed_dim=encoder.dim, cond_dim=args.cond_dim, head_dtype=args.head_dtype,
                                     quantity_dim=feature_dim(slots)))
-    optim = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
+    params = list(model.parameters())
+    grounded = grounding is not None and grounding.grounding != "none"
+    if grounded:  # training only: the trajectory encoder is not saved, export never needs it
+        episodes_index = EpisodeIndex.build(demos, tasks)
+        trajectory_head = GroundingHead(spec.obs_dim, spec.act_dim, args.cond_dim, grounding)
+        ground_rng = np.random.default_rng([args.seed, 1])  # its own stream: BC draws as without grounding
+        params += list(trajectory_head.parameters())
+        print(f"{PROG}: grounding {grounding.grounding} (weight {grounding.ground_weight:g}, temperature "
+              f"{grounding.temperature:g}): trajectory encoder {sum(p.numel() for p in trajectory_head.parameters())} "
+              f"parameters, {grounding.ground_windows} windows of {grounding.ground_window} steps per task",
+              flush=True)
+    optim = torch.optim.AdamW(params, lr=args.lr, weight_decay=args.weight_decay)
     print(
         f"{PROG}: suite {suite.name}, {len(tasks)} tasks, {len(demos.obs)} demo states, "
         f"{len(train_texts)} training descriptions, encoder {encoder.id} ({encoder.dim}-d)",
@@ -228,6 +241,7 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
     started = time.time()
     bar = tqdm(range(args.steps), desc=PROG, disable=not args.progress, mininterval=2.0, file=sys.stderr)
     running = None
+    ground_running: dict[str, float] = {}
     for step in bar:
         for group in optim.param_groups:
             group["lr"] = lr_at(step, args.steps, args.lr)
@@ -239,22 +253,37 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
             z = z + args.text_noise * torch.randn(z.shape)
         x = obs_t[sample_rows]  # (T, B, obs_dim)
         y = label_t[sample_rows]  # (T, B, act_dim)
-        theta, log_std = model(z, q_t[text_rows] if slots else None)  # (T, P), (T, act_dim)
+        c = model.condition(z, q_t[text_rows] if slots else None)  # (T, cond_dim)
+        theta, log_std = model.generate(c)  # (T, P), (T, act_dim)
         mean = batched_forward(spec, theta, x)  # (T, B, act_dim)
         inv_var = torch.exp(-2.0 * log_std).unsqueeze(1)  # (T, 1, act_dim)
         nll = 0.5 * (y - mean).pow(2) * inv_var + log_std.unsqueeze(1) + 0.5 * math.log(2 * math.pi)
         if args.beta_nll > 0:
             nll = nll * torch.exp(2.0 * args.beta_nll * log_std).detach().unsqueeze(1)
-        loss = nll.mean()
+        bc = nll.mean()
+        loss = bc
+        if grounded:
+            windows = sample_windows(episodes_index, obs_t, label_t, chosen, grounding.ground_windows,
+                                     grounding.ground_window, ground_rng)
+            c_pos = None
+            if grounding.grounding == "contrastive":  # a second description of each task: text-text positives
+                pos_rows = np.array([ground_rng.choice(texts_of_task[k]) for k in chosen])
+                c_pos = model.condition(emb_t[pos_rows], q_t[pos_rows] if slots else None)
+            ground, ground_logs = grounding_loss(grounding, c, trajectory_head.encode(windows), windows.owner, c_pos)
+            loss = bc + ground
+            for key, value in ground_logs.items():
+                ground_running[key] = value if key not in ground_running else 0.98 * ground_running[key] + 0.02 * value
         optim.zero_grad(set_to_none=True)
         loss.backward()
         optim.step()
         mse = (y - mean).pow(2).mean().item()
-        running = loss.item() if running is None else 0.98 * running + 0.02 * loss.item()
+        running = bc.item() if running is None else 0.98 * running + 0.02 * bc.item()
         if step % 50 == 0:
-            bar.set_postfix({"loss/nll": f"{running:.3f}", "loss/mse": f"{mse:.4f}"})
+            bar.set_postfix({"loss/nll": f"{running:.3f}", "loss/mse": f"{mse:.4f}",
+                             **{k: f"{v:.3f}" for k, v in ground_running.items()}})
         if step % 500 == 0 or step == args.steps - 1:
-            history.append({"step": step, "loss/nll": round(running, 5), "loss/mse": round(mse, 6)})
+            history.append({"step": step, "loss/nll": round(running, 5), "loss/mse": round(mse, 6),
+                            **{k: round(v, 5) for k, v in ground_running.items()}})
         if args.eval_every and (step + 1) % args.eval_every == 0 and step + 1 < args.steps:
             quick = quick_eval(model, suite, encoder, obs_mean, obs_std, args.eval_episodes, args.seed, tasks, slots)
             history[-1][f"eval/{suite.metric}"] = quick

@@ -329,3 +329,30 @@ def test_short_optimisation_lowers_loss(variant):
     for series in (values, aligned):  # the total, and (contrastive) its text-trajectory part alone
         first, last = np.mean(series[:5]), np.mean(series[-5:])
         assert last < 0.7 * first, (first, last)
+
+
+def test_a_short_grounded_run_lowers_both_losses_and_is_recorded(tmp_path, capsys):
+    """tenet-train --grounding contrastive on two MT10 tasks: the BC loss and the grounding loss
+    both fall over 200 steps; the checkpoint records the variant and tenet-eval prints it."""
+    import json
+
+    from tenet.checkpoint import load_checkpoint
+    from tenet.cli.evaluate import main as eval_main
+    from tenet.cli.train import main as train_main
+
+    out = tmp_path / "g.safetensors"
+    with pytest.raises(SystemExit) as code:
+        train_main(["--suite", "mt10", "--tasks", "reach-v3,push-v3", "--episodes", "2", "--steps", "201",
+                    "--eval-every", "0", "--no-progress", "--workers", "1", "--grounding", "contrastive",
+                    "--ground-weight", "0.5", "--out", str(out)])
+    assert code.value.code == 0
+    ckpt = load_checkpoint(out)
+    first, last = ckpt.metrics["history"][0], ckpt.metrics["history"][-1]
+    assert last["loss/nll"] < first["loss/nll"] and last["ground/contrastive"] < first["ground/contrastive"]
+    assert ckpt.config["train_args"]["grounding"] == "contrastive"
+    assert not any(k.startswith("model.trajectory") for k in ckpt.model.state_dict())  # training only
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        eval_main(["--checkpoint", str(out), "--tasks", "reach-v3", "--episodes", "1", "--json", str(tmp_path / "e.json")])
+    assert "grounding contrastive (weight 0.5, temperature 0.1)" in capsys.readouterr().err
+    assert json.loads((tmp_path / "e.json").read_text())["settings"]["grounding"].startswith("contrastive")

@@ -24,6 +24,7 @@ from tenet.cli.options import option
 from tenet.data.collect import Guide, load_demos
 from tenet.data.store import Demos, concat_demos
 from tenet.errors import TenetError
+from tenet.grounding import GroundingOptions
 from tenet.policy import reference_act
 from tenet.suites import Suite
 from tenet.text import TextEncoder, load_encoder
@@ -98,7 +99,7 @@ def round_path(out: Path, k: int) -> Path:
 
 
 def train_guided(config: TrainConfig, options: GuidedOptions, command: str, augment: Augment | None = None,
-                 recipe_args: dict[str, Any] | None = None) -> Path:
+                 recipe_args: dict[str, Any] | None = None, grounding: GroundingOptions | None = None) -> Path:
     """Round 0 (plain cloning, or --guided-from), then `guided_rounds` rounds, each a fresh fit to
     the latest `guided_keep` rounds' guided data."""
     suite = check_config(config)
@@ -110,7 +111,7 @@ def train_guided(config: TrainConfig, options: GuidedOptions, command: str, augm
         checkpoint = resolve_checkpoint(options.guided_from)
     else:
         checkpoint = fit(config, command, suite, tasks, encoder, plain_demos(config, suite, tasks), round_path(out, 0),
-                         augment=augment, recipe_args=recipe_args)
+                         augment=augment, recipe_args=recipe_args, grounding=grounding)
     dart = suite.default_dart if config.dart is None else config.dart
     rounds: list[Demos] = []
     round_config = replace(config, steps=options.guided_steps or config.steps)
@@ -126,5 +127,5 @@ def train_guided(config: TrainConfig, options: GuidedOptions, command: str, augm
             info["guided_from"] = options.guided_from
         checkpoint = fit(round_config, command, suite, tasks, encoder, concat_demos(kept),
                          out if k == options.guided_rounds else round_path(out, k), info, augment=augment,
-                         recipe_args=recipe_args)
+                         recipe_args=recipe_args, grounding=grounding)
     return checkpoint
