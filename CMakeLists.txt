@@ -7,8 +7,9 @@
 # Without TENET_POLICY_HEADER only the kernel tests build. With it, also
 #   libtenet_policy.so   the header behind a plain C ABI (what tenet.codegen.host loads)
 #   tenet_policy_bench   the policy called in a C loop: `tenet_policy_bench [calls [repeats]]`
-# and ctest checks that header: NaN/Inf observations give finite actions in [-1, 1], and -O2
-# and -O3 builds give bit-identical actions.
+# and ctest checks that header: NaN/Inf observations give finite actions in [-1, 1], -O2 and
+# -O3 builds give bit-identical actions, and so does a GNU-mode build without -ffp-contract=off
+# (the header turns contraction off itself).
 cmake_minimum_required(VERSION 3.16)
 project(tenet_runtime C)
 
@@ -144,7 +145,21 @@ if(TENET_POLICY_HEADER)
     target_compile_options(${_exe} PRIVATE -${opt} ${TENET_WARN} ${TENET_FP})
     set_property(TARGET ${_exe} APPEND PROPERTY OBJECT_DEPENDS "${_header}")
   endforeach()
+  # The header's own float contract: built in GNU C mode (gcc contracts a * b + c there) and
+  # without -ffp-contract=off, it must still give the bits of the flagged build.
+  add_executable(tenet_policy_bench_no_fp_flag ${RUNTIME_DIR}/harness/policy_bench.c)
+  target_include_directories(tenet_policy_bench_no_fp_flag PRIVATE ${_cfg_dir} ${RUNTIME_DIR}/harness)
+  set(_no_fp_flag -O3 ${TENET_WARN})
+  if(TENET_NATIVE)
+    list(APPEND _no_fp_flag -march=native)
+  endif()
+  target_compile_options(tenet_policy_bench_no_fp_flag PRIVATE ${_no_fp_flag})
+  set_target_properties(tenet_policy_bench_no_fp_flag PROPERTIES C_EXTENSIONS ON)
+  set_property(TARGET tenet_policy_bench_no_fp_flag APPEND PROPERTY OBJECT_DEPENDS "${_header}")
   add_test(NAME policy_finite_clipped_actions COMMAND tenet_policy_bench --check)
+  add_test(NAME policy_float_contract_without_the_flag
+           COMMAND ${CMAKE_COMMAND} -DA=$<TARGET_FILE:tenet_policy_bench_O2>
+                   -DB=$<TARGET_FILE:tenet_policy_bench_no_fp_flag> -P ${RUNTIME_DIR}/tests/compare_digests.cmake)
   add_test(NAME policy_O2_O3_bit_identical
            COMMAND ${CMAKE_COMMAND} -DA=$<TARGET_FILE:tenet_policy_bench_O2> -DB=$<TARGET_FILE:tenet_policy_bench>
                    -P ${RUNTIME_DIR}/tests/compare_digests.cmake)

@@ -27,6 +27,7 @@ import os
 import platform
 import statistics
 import subprocess
+import sys
 import tempfile
 import time
 import warnings
@@ -36,12 +37,13 @@ from typing import Callable
 
 import numpy as np
 
-from tenet.cli import limit_threads, options, run_main
+from tenet.cli import limit_threads, options, printable, run_main
 from tenet.cli.options import option
 from tenet.codegen import host, mcu, quantize
-from tenet.codegen.cli import check_output, load_calibration, quantize_all, write_atomic
+from tenet.codegen.cli import load_calibration, quantize_all
 from tenet.codegen.emit_c import render_header
 from tenet.errors import TenetError
+from tenet.paths import check_output_path, write_atomic
 from tenet.suites import get_suite
 
 PROG = "tenet-bench"
@@ -85,10 +87,11 @@ COMMANDS = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description="Benchmarks of exported TeNet policies.")
-    sub = p.add_subparsers(dest="command", required=True)
+    p = argparse.ArgumentParser(prog=PROG, description="Benchmarks of exported TeNet policies.",
+                                epilog=f"{PROG} COMMAND --help shows the options of one command")
+    sub = p.add_subparsers(dest="command", title="commands", metavar="COMMAND")
     for name, (cls, summary) in COMMANDS.items():
-        options.add_options(sub.add_parser(name, help=summary), cls)
+        options.add_options(sub.add_parser(name, help=summary, description=summary), cls)
     return p
 
 
@@ -238,7 +241,7 @@ def _quantized(policy, fallback_obs: np.ndarray):
     from tenet.codegen.calibration import quantize_policy
 
     try:
-        q = quantize_policy(policy)
+        q = quantize_policy(policy, prog=PROG)
         return q, q.calibration
     except TenetError as exc:
         note = f"{len(fallback_obs)} synthetic observations ({exc})"
@@ -282,7 +285,7 @@ def format_table(result: dict) -> str:
     p = result["policy"]
     lines = [
         f"policy: {p['architecture']}, {p['param_count']:,} parameters, {p['weight_bytes']:,} weight bytes (float32)",
-        f"sentence: {p['sentence']!r}  (nearest training task {p['nearest_task']})",
+        f"sentence: {p['sentence']!r}  (nearest training task {printable(p['nearest_task'])})",
         f"machine: {result['machine']['cpu']}, batch 1, one core, median of repeats",
         "",
         f"{'backend':<28}{'us/call':>10}{'Hz':>12}{'x eager':>9}",
@@ -299,7 +302,7 @@ def format_table(result: dict) -> str:
     if "closed_loop" in result:
         cl = result["closed_loop"]
         lines.append("")
-        lines.append(f"closed loop, MuJoCo Meta-World {cl['task']} (policy + env.step), steps/s:")
+        lines.append(f"closed loop, MuJoCo Meta-World {printable(cl['task'])} (policy + env.step), steps/s:")
         for name in ("C float32 (cffi)", "PyTorch eager"):
             r = cl[name]
             lines.append(f"  {name:<26}{r['hz_policy_and_sim']:>10,.0f}   (sim alone {r['hz_sim_only']:,.0f})")
@@ -332,7 +335,7 @@ def _mcu_headers(args: McuOptions, tmp: Path) -> list[tuple[str, Path]]:
     out = []
     for precision in ([args.precision] if args.precision else ["f32", "int8"]):
         path = tmp / f"tenet_policy_{precision}.h"
-        unit = quantize_all([policy], calibration)[0] if precision == "int8" else policy
+        unit = quantize_all([policy], calibration, prog=PROG)[0] if precision == "int8" else policy
         path.write_text(render_header(unit, filename="tenet_policy.h", command=f"{PROG} mcu", precision=precision),
                         encoding="utf-8")
         out.append((precision, path))
@@ -378,16 +381,20 @@ def format_mcu(result: dict) -> str:
     return "\n".join(lines)
 
 
-def _write_json(path: str, result: dict) -> None:
-    out = check_output(Path(path))
-    write_atomic(out, (json.dumps(result, indent=2, sort_keys=False) + "\n").encode())
-    print(f"wrote {out}")
+def _write_json(out: Path, result: dict) -> None:
+    write_atomic(out, (json.dumps(result, indent=2, sort_keys=False) + "\n").encode(), "--json")
+    print(f"wrote {printable(str(out))}")
 
 
 def _main(argv: list[str] | None = None) -> int:
-    namespace = build_parser().parse_args(argv)
+    parser = build_parser()
+    namespace = parser.parse_args(argv)
+    if namespace.command is None:  # the usage with every command and what it measures, then the error
+        sys.stderr.write(parser.format_help())
+        raise TenetError(f"give a command: {' or '.join(COMMANDS)} (e.g. {PROG} hz)")
     cls = COMMANDS[namespace.command][0]
     args = options.from_namespace(cls, namespace)
+    json_out = check_output_path(args.json, "--json") if args.json else None  # before minutes of work
     if isinstance(args, McuOptions):
         result = run_mcu(args)
         print(format_mcu(result))
@@ -396,8 +403,8 @@ def _main(argv: list[str] | None = None) -> int:
         result = hz(args)
         print(format_table(result))
         code = 0
-    if args.json:
-        _write_json(args.json, result)
+    if json_out is not None:
+        _write_json(json_out, result)
     return code
 
 

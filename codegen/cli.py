@@ -9,21 +9,20 @@ modules (`calibration`) only where int8 calibration needs the instructed task's 
 from __future__ import annotations
 
 import argparse
-import os
 import shlex
 import sys
-import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
 
-from tenet.cli import limit_threads, options, run_main, warn
+from tenet.cli import limit_threads, options, printable, run_main, warn
 from tenet.cli.options import option
 from tenet.codegen.emit_c import bank_weight_bytes, check_name, render_bank, render_header
 from tenet.codegen.quantize import QuantizedPolicy, quantize_supplied
-from tenet.codegen.sentence import EXTRAPOLATION_COSINE, normalise_sentence
+from tenet.codegen.sentence import EXTRAPOLATION_COSINE, check_distinct, normalise_sentence
 from tenet.errors import TenetError
+from tenet.paths import check_output_path, write_atomic
 
 PROG = "tenet-export"
 FORMATS = ("c", "onnx")
@@ -69,57 +68,41 @@ def resolve_format(output: Path, fmt: str | None) -> str:
         raise TenetError(f"cannot tell the format from '{output.name}': use a .h or .onnx suffix or --format") from None
 
 
-def check_output(output: Path) -> Path:
-    """The output's directory must exist and be writable; a directory itself is not a file name."""
-    parent = output.parent if str(output.parent) else Path(".")
-    if output.is_dir():
-        raise TenetError(f"output '{output}' is a directory")
-    if not parent.is_dir():
-        raise TenetError(f"output directory '{parent}' does not exist")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise TenetError(f"output directory '{parent}' is not writable")
-    try:  # probe now (root passes os.access everywhere), not after seconds of work
-        fd, probe = tempfile.mkstemp(prefix=f".{output.name}.", suffix=".tmp", dir=parent)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        raise TenetError(f"output directory '{parent}' is not writable ({exc.strerror})") from None
-    return output
+def undecodable(text: str) -> bool:
+    """True if `text` holds bytes that were not UTF-8 (Python keeps them as lone surrogates)."""
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return True
+    return False
 
 
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write beside the target and rename over it: readers see the old file or the new, never half."""
-    parent = path.parent if str(path.parent) else Path(".")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
-    except OSError as exc:
-        raise TenetError(f"cannot write to '{parent}': {exc.strerror}") from None
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        mode = 0o644
-        if path.exists():
-            mode = path.stat().st_mode & 0o777
-        os.chmod(tmp, mode)
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise TenetError(f"cannot write '{path}': {exc.strerror}") from None
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+def shown_bytes(text: str) -> str:
+    """`text` for a message: undecodable bytes as \\xNN, as the user typed them."""
+    return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+
+
+def check_text_arguments(args: ExportOptions) -> None:
+    """Every argument must be UTF-8 text: the sentence goes to the encoder and into the header, a
+    path into the header's comments. Checked before anything is loaded."""
+    for k, sentence in enumerate(args.sentence):
+        if undecodable(sentence):
+            which = "the sentence" if len(args.sentence) == 1 else f"sentence {k + 1}"
+            raise TenetError(f"{which} is not valid UTF-8 text: '{shown_bytes(sentence)}' (give it as UTF-8)")
+    for f in fields(ExportOptions):
+        value = getattr(args, f.name)
+        if isinstance(value, str) and undecodable(value):
+            flag = "-o" if f.name == "output" else f"--{f.name}"
+            raise TenetError(f"{flag} '{shown_bytes(value)}' is not valid UTF-8 (use a UTF-8 name)")
 
 
 def parse_sentences(args: list[str]) -> list[str]:
     """Each positional argument is one sentence. Several one-word arguments are almost surely an
-    unquoted sentence; a bank may not repeat a sentence."""
+    unquoted sentence; a bank may not repeat a sentence, not even in other letter case."""
     sentences = [normalise_sentence(a) for a in args]
     if len(sentences) > 1 and all(len(s.split()) == 1 for s in sentences):
         raise TenetError(f'several one-word sentences: did you forget the quotes? (e.g. "{" ".join(sentences)}")')
-    seen: set[str] = set()
-    for s in sentences:
-        if s in seen:
-            raise TenetError(f'duplicate sentence in the bank: "{s}" (give each sentence once)')
-        seen.add(s)
+    check_distinct(sentences)
     return sentences
 
 
@@ -127,31 +110,38 @@ def load_calibration(path: str | None) -> np.ndarray | None:
     """--calibration FILE.npy -> float32 (n, obs_dim) array (shape checked against the policy later)."""
     if path is None:
         return None
+    if not Path(path).is_file():  # a FIFO or device would block the read or never end
+        raise TenetError(f"calibration observations '{printable(path)}' is not a regular .npy file")
     try:
         obs = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise TenetError(f"cannot read calibration observations '{path}': {exc}") from None
+    except (OSError, ValueError, EOFError) as exc:
+        raise TenetError(f"cannot read calibration observations '{printable(path)}': {exc}") from None
+    if not isinstance(obs, np.ndarray):
+        raise TenetError(f"calibration observations '{printable(path)}' must be one .npy array, not an .npz archive")
     if obs.ndim != 2 or obs.shape[0] == 0 or not np.issubdtype(obs.dtype, np.number):
         raise TenetError(f"calibration observations '{path}' must be a numeric (n, obs_dim) array, got {obs.shape}")
     return obs.astype(np.float32)
 
 
-def quantize_all(policies: list, calibration: np.ndarray | None) -> list[QuantizedPolicy]:
+def quantize_all(policies: list, calibration: np.ndarray | None, progress: bool = True,
+                 prog: str = PROG) -> list[QuantizedPolicy]:
     """int8: each policy quantised on the given observations, else on its instructed task's
-    expert states (only then are the dataset and simulator modules imported)."""
+    expert states (only then are the dataset and simulator modules imported; collecting them
+    is announced on stderr, with a progress bar, unless `progress` is False)."""
     if calibration is not None:
         return [quantize_supplied(p, calibration) for p in policies]
     from tenet.codegen.calibration import quantize_policy
 
-    return [quantize_policy(p) for p in policies]
+    return [quantize_policy(p, progress=progress, prog=prog) for p in policies]
 
 
 def export(argv: list[str] | None = None) -> int:
     args = options.from_namespace(ExportOptions, build_parser().parse_args(argv))
+    check_text_arguments(args)
     sentences = parse_sentences(args.sentence)
     bank = len(sentences) > 1
     name = check_name(args.name)
-    output = check_output(Path(args.output))
+    output = check_output_path(args.output, "output")  # a FIFO, device or directory is refused
     fmt = resolve_format(output, args.format)
     if fmt == "onnx" and args.precision != "f32":
         raise TenetError("ONNX export is float32 only (drop --precision int8)")
@@ -172,7 +162,7 @@ def export(argv: list[str] | None = None) -> int:
     if fmt == "c":
         units = policies
         if args.precision == "int8":
-            units = quantize_all(policies, calibration)
+            units = quantize_all(policies, calibration, progress=not args.quiet)
             notes = [q.calibration for q in units]
         if bank:
             text = render_bank(units, name=name, filename=output.name, command=command,
@@ -185,23 +175,28 @@ def export(argv: list[str] | None = None) -> int:
     else:
         data = onnx_bytes(policies[0], command=command)
         nbytes = 4 * policies[0].param_count
-    write_atomic(output, data)
+    write_atomic(output, data, "output")
 
     first = policies[0]
-    if not args.quiet:
+    if not args.quiet:  # every text from the user or the checkpoint through printable()
         kind = f"bank of {len(policies)} policies, " if bank else ""
-        print(f"{PROG}: wrote {output} ({fmt}, {kind}{args.precision}, {len(data):,} bytes)")
+        print(f"{PROG}: wrote {printable(str(output))} ({fmt}, {kind}{args.precision}, {len(data):,} bytes)")
         print(f"  policy      {first.spec.describe()}, {first.param_count:,} parameters"
               f"{' each' if bank else ''}, {nbytes:,} weight bytes")
-        print(f"  checkpoint  {first.checkpoint_path.name} ({first.suite}, sha256 {first.checkpoint_sha256[:12]}...)")
+        print(f"  checkpoint  {printable(first.checkpoint_path.name)} ({printable(first.suite)}, "
+              f"sha256 {first.checkpoint_sha256[:12]}...)")
         for k, policy in enumerate(policies):
             n = policy.nearest
             label = f"  task {k:<6}" if bank else "  nearest   "
-            lead = f'"{policy.sentence}" -> ' if bank else ""
-            print(f"{label} {lead}[{n.task}] \"{n.text}\" (cosine {n.cosine:.3f})")
+            lead = f'"{printable(policy.sentence)}" -> ' if bank else ""
+            print(f"{label} {lead}[{printable(n.task)}] \"{printable(n.text)}\" (cosine {n.cosine:.3f})")
+            if policy.quantities:
+                print(f"  {'':<10} quantities read: {printable(policy.quantities)}")
             if notes:
-                print(f"  {'':<10} calibrated on {notes[k]}")
+                print(f"  {'':<10} calibrated on {printable(notes[k])}")
     for policy in policies:
+        for note in policy.quantity_notes:
+            warn(PROG, note if not bank else f'"{policy.sentence}": {note}')
         n = policy.nearest
         if n.cosine < EXTRAPOLATION_COSINE:
             about = f' "{policy.sentence}"' if bank else ""

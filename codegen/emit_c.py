@@ -2,8 +2,10 @@
 
 Python computes, the template lays out: every literal, shape and comment line is prepared here
 and handed to `templates/policy_<precision>.h.j2` as one flat context. The kernels are copied
-from `runtime_c/` (the code ctest checks) with their `tenet_` prefix renamed to the header's
-private prefix, so headers with different names coexist in one translation unit.
+from `runtime_c/` (the code ctest checks) with their `tenet_` / `TENET_` prefix renamed to the
+header's private prefix `<name>_p_` / `<NAME>_P_` (never `__`, which C++ reserves), so headers with
+different names coexist in one translation unit. Text from users and checkpoints reaches the
+header only through `comment_text` (comments) and `c_string` (the bank's sentence table).
 
 Precisions are a table (`_EMITTERS`): every template context is built here, float32, int8
 (from a quantize.QuantizedPolicy: quantize computes the integers, this module lays them out) and
@@ -21,15 +23,17 @@ from typing import TYPE_CHECKING, Callable
 import jinja2
 import numpy as np
 
+from tenet.cli import printable
 from tenet.codegen import quantize
 from tenet.codegen.quantize import QuantizedPolicy, concrete_policy
+from tenet.codegen.sentence import check_distinct
 from tenet.errors import TenetError
 from tenet.suites import suite_class
 
 if TYPE_CHECKING:  # for annotations only: instantiate imports torch, rendering needs numpy alone
     from tenet.codegen.instantiate import ConcretePolicy
 
-GENERATOR_VERSION = "1"  # bump when the emitted C changes for the same inputs
+GENERATOR_VERSION = "2"  # bump when the emitted C changes for the same inputs
 DEFAULT_NAME = "tenet_policy"
 ALIGN = 64  # bytes: a cache line, and enough for AVX-512 loads
 VALUES_PER_LINE = 8
@@ -63,14 +67,31 @@ def runtime_source(filename: str) -> str:
     return resources.files("tenet.codegen.runtime_c").joinpath(filename).read_text(encoding="utf-8")
 
 
+def private_prefix(name: str) -> str:
+    """`<name>_p`: a header's private identifiers are `<name>_p_...`, its private macros
+    `<NAME>_P_...`. No `__` (reserved in C++). Another --name cannot clash with them: its public
+    names end in a fixed word (`_act`, `_OBS_DIM`, ...), its private ones in `_p_` again, and no
+    private suffix is a public word or starts with `p_` (tests/test_hostile_export.py checks)."""
+    return f"{name}_p"
+
+
+def include_guard(name: str) -> str:
+    """`<NAME>_P_H_<mask>`, mask = the hex bit mask of the name's lower-case letters: unique per
+    exact name, so `--name reach` and `--name REACH` get different guards (the name in capitals
+    and the mask give back the exact name)."""
+    mask = sum(1 << k for k, ch in enumerate(name) if ch.islower())
+    return f"{private_prefix(name).upper()}_H_{mask:X}"
+
+
 def kernels_for(filename: str, prefix: str) -> str:
-    """The KERNELS region of a runtime_c header with `tenet_`/`TENET_` -> `<prefix>__`/`<PREFIX>__`."""
+    """The KERNELS region of a runtime_c header with `tenet_`/`TENET_` -> `<prefix>_p_`/`<PREFIX>_P_`."""
     match = _KERNEL_REGION.search(runtime_source(filename))
     if match is None:
         raise TenetError(f"runtime_c/{filename} has no TENET-KERNELS region (broken install)")
     body = match.group(1)
-    body = re.sub(r"\btenet_", f"{prefix}__", body)
-    body = re.sub(r"\bTENET_", f"{prefix.upper()}__", body)
+    priv = private_prefix(prefix)
+    body = re.sub(r"\btenet_", f"{priv}_", body)
+    body = re.sub(r"\bTENET_", f"{priv.upper()}_", body)
     return body.rstrip("\n")
 
 
@@ -106,9 +127,13 @@ def c_array(values: np.ndarray, row: int | None = None, row_label: str = "in") -
 
 
 def comment_text(text: str) -> str:
-    """Make arbitrary text safe inside a /* */ comment on one line."""
-    text = " ".join(str(text).split())
-    return text.replace("*/", "* /").replace("/*", "/ *")
+    """Make arbitrary text safe inside a /* */ comment on one line: whitespace runs become one
+    space, control, bidi and other invisible characters visible escapes (tenet.cli.printable, the
+    terminal's escaping: a header must compile under -Werror, -Wbidi-chars included), `*/` and
+    `/*` are broken up, and `??/` (a trigraph for a backslash, which gcc -std=c99 -Wall flags at
+    a line's end) is written `?\\?/`."""
+    text = printable(" ".join(str(text).split()))
+    return text.replace("*/", "* /").replace("/*", "/ *").replace("??/", "?\\?/")
 
 
 def _env() -> jinja2.Environment:
@@ -154,6 +179,7 @@ def sentence_context(policy: ConcretePolicy) -> dict:
         "nearest_task": comment_text(policy.nearest.task),
         "nearest_text_comment": comment_text(f'"{policy.nearest.text}"'),
         "similarity": f"{policy.nearest.cosine:.3f}",
+        "quantities_comment": comment_text(policy.quantities) if policy.quantities else "",
     }
 
 
@@ -191,6 +217,9 @@ def common_context(policy: ConcretePolicy, *, name: str, filename: str, command:
     return {
         "prefix": name,
         "PREFIX": name.upper(),
+        "priv": private_prefix(name),
+        "PRIV": private_prefix(name).upper(),
+        "guard": include_guard(name),
         "filename": comment_text(filename),
         "generator": f"tenet-export (tenet.codegen generator {GENERATOR_VERSION})",
         **sentence_context(policy),
@@ -294,8 +323,12 @@ def render_header(policy: ConcretePolicy | QuantizedPolicy, *, name: str = DEFAU
 def c_string(text: str) -> str:
     """A C string literal for arbitrary text: printable ASCII as is, everything else (and `?`,
     against trigraphs) as escapes; UTF-8 bytes become 3-digit octal escapes."""
+    try:  # an undecodable byte (surrogateescape) stays that byte; any other lone surrogate too
+        data = text.encode("utf-8", "surrogateescape")
+    except UnicodeEncodeError:
+        data = text.encode("utf-8", "surrogatepass")
     out = []
-    for byte in text.encode("utf-8"):
+    for byte in data:
         ch = chr(byte)
         if ch in "\\\"?":
             out.append("\\" + ch)
@@ -307,15 +340,12 @@ def c_string(text: str) -> str:
 
 
 def check_bank(policies: list[ConcretePolicy | QuantizedPolicy]) -> None:
-    """A bank needs sentences that are all different and policies of one architecture."""
+    """A bank needs sentences that differ (by more than letter case) and policies of one
+    checkpoint."""
     if not policies:
         raise TenetError("a policy bank needs at least one sentence")
     bases = [concrete_policy(p) for p in policies]
-    seen: dict[str, int] = {}
-    for k, base in enumerate(bases):
-        if base.sentence in seen:
-            raise TenetError(f"duplicate sentence in the bank: \"{base.sentence}\" (tasks {seen[base.sentence]} and {k})")
-        seen[base.sentence] = k
+    check_distinct([base.sentence for base in bases])
     first = bases[0]
     for base in bases[1:]:
         if base.spec != first.spec or base.checkpoint_sha256 != first.checkpoint_sha256:

@@ -2,7 +2,8 @@
 
 `load_header(path)` builds runtime_c/harness/policy_shlib.c around the header into a shared
 library (gcc -O3 -march=native -ffp-contract=off, cached under $TENET_CACHE/cpolicy by the hash of
-header + harness + flags) and returns a `CPolicy`, whose `__call__` copies the observation into a
+header + harness + flags + what those flags target on this machine: `target_signature`) and
+returns a `CPolicy`, whose `__call__` copies the observation into a
 buffer whose pointer was cast once (DESIGN §4: converting numpy buffers per call costs ~1 µs), by
 one casting assignment rather than np.asarray + np.copyto (another ~0.4 µs per call).
 
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import platform
 import re
 import shutil
 import subprocess
@@ -92,6 +94,42 @@ def harness_config(header: Path, prefix: str, bank: bool = False) -> str:
     )
 
 
+@lru_cache(maxsize=None)
+def target_signature(cc: str, flags: tuple[str, ...]) -> str:
+    """What `cc flags` compiles for, as a hash: the compiler's predefined macros under those
+    flags (`-E -dM`: its version and every instruction-set extension they enable, __AVX2__,
+    __AVX512F__, ...) and, where a flag says `native`, this CPU's model and feature flags. The
+    library cache keys on it: a cache shared between machines must not hand a library built
+    with -march=native on an AVX-512 CPU to an AVX2 one."""
+    key = hashlib.sha256()
+    proc = subprocess.run([cc, *flags, "-E", "-dM", "-x", "c", os.devnull], capture_output=True, text=True)
+    if proc.returncode != 0:
+        first = (proc.stderr.strip().splitlines() or ["?"])[0]
+        raise TenetError(f"{cc} cannot compile for this machine with {' '.join(flags)}: {first}")
+    key.update("\n".join(sorted(proc.stdout.splitlines())).encode())
+    if any("native" in f for f in flags):
+        key.update(cpu_identity().encode())
+    return key.hexdigest()[:16]
+
+
+def cpu_identity() -> str:
+    """This CPU's model name and feature flags (Linux /proc/cpuinfo; else platform's words)."""
+    wanted = ("model name", "flags", "Features", "CPU implementer", "CPU part", "isa")
+    try:
+        lines = Path("/proc/cpuinfo").read_text(errors="replace").splitlines()
+    except OSError:
+        lines = []
+    seen: dict[str, str] = {}
+    for line in lines:
+        k, _, v = line.partition(":")
+        k = k.strip()
+        if k in wanted and k not in seen:
+            seen[k] = " ".join(sorted(v.split())) if k in ("flags", "Features") else v.strip()
+    if not seen:
+        return f"{platform.machine()} {platform.processor()}"
+    return "; ".join(f"{k}={v}" for k, v in sorted(seen.items()))
+
+
 def _cache_root() -> Path:
     root = cache_dir() / "cpolicy"
     root.mkdir(parents=True, exist_ok=True)
@@ -107,7 +145,8 @@ def build(header: str | Path, kind: str = "shlib", flags: tuple[str, ...] = HOST
     source = harness_dir() / {"shlib": "policy_shlib.c", "bench": "policy_bench.c"}[kind]
     cc = compiler()
     key = hashlib.sha256()
-    for part in (text, source.read_text(), (harness_dir() / "tenet_harness.h").read_text(), cc, *flags, kind):
+    signature = target_signature(cc, tuple(flags))  # the CPU too, not the literal "-march=native"
+    for part in (text, source.read_text(), (harness_dir() / "tenet_harness.h").read_text(), cc, *flags, kind, signature):
         key.update(part.encode())
         key.update(b"\0")
     out = _cache_root() / f"{kind}-{prefix}-{key.hexdigest()[:20]}{'.so' if kind == 'shlib' else ''}"

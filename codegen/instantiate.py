@@ -12,10 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
-from tenet.checkpoint import load_checkpoint
+from tenet.checkpoint import Checkpoint, load_checkpoint
 from tenet.codegen.sentence import EXTRAPOLATION_COSINE, Nearest, nearest_training_text, normalise_sentence
 from tenet.errors import TenetError
 from tenet.policy import PolicySpec, TorchPolicy, reference_act, unflatten
+from tenet.quantities import describe, outside_range
 from tenet.suites import suite_class
 from tenet.text import load_encoder
 
@@ -39,6 +40,8 @@ class ConcretePolicy:
     pooling: str
     checkpoint_path: Path
     checkpoint_sha256: str
+    quantities: str = ""  # what a checkpoint that reads numbers read from the sentence ("heading 135 deg")
+    quantity_notes: tuple[str, ...] = ()  # a number beyond the training range, or one the sentence lacks
 
     @property
     def layers(self) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -140,4 +143,17 @@ def from_flat(ckpt, flat: np.ndarray, *, sentence: str, embedding: np.ndarray,
         pooling=ckpt.pooling,
         checkpoint_path=Path(ckpt.path),
         checkpoint_sha256=ckpt.sha256,
+        **quantities_read(ckpt, sentence),
     )
+
+
+def quantities_read(ckpt: Checkpoint, sentence: str) -> dict:
+    """For a checkpoint that reads numbers: what the sentence gives it, and what to warn about."""
+    slots = ckpt.quantity_slots
+    if not slots:
+        return {}
+    values = ckpt.quantities(sentence)
+    missing = [f"the sentence names no {s.name}: the policy sees it as absent"
+               for s, v in zip(slots, values) if not np.isfinite(v)]
+    notes = [f"{note}: the policy extrapolates" for note in outside_range(values, slots)]
+    return {"quantities": describe(values, slots), "quantity_notes": tuple(notes + missing)}

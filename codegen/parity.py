@@ -31,7 +31,7 @@ def make_c_policy(ckpt, embedding: np.ndarray, sentence: str = "(embedding)", pr
     """
     policy = instantiate(ckpt, sentence, embedding=np.asarray(embedding, dtype=np.float32))
     if precision == "int8":
-        q = quantize_policy(policy, calibration)
+        q = quantize_policy(policy, calibration, prog="tenet-eval")
         cpol = compile_policy(q, precision="int8")
         cpol.quantized = q  # type: ignore[attr-defined]
         cpol.reference = q.act  # type: ignore[attr-defined]

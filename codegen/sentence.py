@@ -30,9 +30,6 @@ class Nearest:
     text: str
     cosine: float
 
-
-
-
 def normalise_sentence(words: str | list[str]) -> str:
     """Join positional words with single spaces; an empty sentence is a user error."""
     text = " ".join(words) if isinstance(words, (list, tuple)) else str(words)
@@ -40,6 +37,25 @@ def normalise_sentence(words: str | list[str]) -> str:
     if not text:
         raise TenetError("the sentence is empty (give the task in words, e.g. \"pick the puck and place it\")")
     return text
+
+
+def check_distinct(sentences: list[str]) -> None:
+    """A bank's sentences must differ by more than spacing or letter case: the text encoder
+    (all-MiniLM-L6-v2, uncased) lower-cases its input, so "Open the drawer" and "open the
+    drawer" would be one policy twice. TenetError on the first repeat."""
+    seen: dict[str, int] = {}
+    for k, s in enumerate(sentences):
+        key = " ".join(s.split())
+        folded = key.casefold()
+        if folded in seen:
+            other = sentences[seen[folded]]
+            if " ".join(other.split()) == key:
+                raise TenetError(f'duplicate sentence in the bank: "{key}" (tasks {seen[folded]} and {k}: give '
+                                 f'each sentence once)')
+            raise TenetError(f'bank sentences "{" ".join(other.split())}" and "{key}" (tasks {seen[folded]} and {k}) '
+                             f'differ only in letter case, which the text encoder does not see: both would get '
+                             f'the same weights (give each task once)')
+        seen[folded] = k
 
 
 def nearest_training_text(ckpt, embedding: np.ndarray) -> Nearest:

@@ -2,15 +2,24 @@
  *
  * This file is the single source of truth for the float32 kernels: ctest checks it as it is,
  * and tenet-export copies the region between the KERNELS markers into every generated header,
- * renaming the `tenet_` / `TENET_` prefix to the header's own private prefix (`<name>__`), so
- * two generated headers can share one translation unit.
+ * renaming the `tenet_` / `TENET_` prefix to the header's own private prefix (`<name>_p_` /
+ * `<NAME>_P_`), so two generated headers can share one translation unit.
  *
  * Rules for the kernel region (the exporter relies on them):
  *   - every identifier that must be private starts with `tenet_` or `TENET_`;
- *   - only <stdint.h> / <stddef.h> facilities; no libm, no malloc, no globals;
- *   - compile with -ffp-contract=off (no fused multiply-add) and without -ffast-math: the
- *     results are then bit-identical at -O0/-O2/-O3, vectorised or not, because vectorisation
- *     only runs independent outputs side by side and never reorders one output's sum.
+ *   - only <stdint.h> / <stddef.h> facilities; no libm, no malloc, no globals, no call to any
+ *     function (not even one the compiler would insert, such as memset);
+ *   - no fused multiply-add, whatever the compiler's flags: every function body that computes
+ *     with floats starts with TENET_FP_CONTRACT_OFF (clang: `#pragma STDC FP_CONTRACT OFF`,
+ *     scoped to that body); gcc ignores that pragma, so a generated header compiles all its
+ *     functions under `#pragma GCC optimize("fp-contract=off")`, this file too (below). gcc
+ *     never inlines a function with an optimize attribute into a caller with other options
+ *     unless it is always_inline, so a header's entry point (not always_inline) stays a call
+ *     and the kernels inlined into it keep the contract. Code that calls the always_inline
+ *     kernels of this file directly (the ctest programs) still needs -ffp-contract=off, as do
+ *     compilers other than gcc and clang. Never -ffast-math. The results are then
+ *     bit-identical at -O0/-O2/-O3, vectorised or not, because vectorisation only runs
+ *     independent outputs side by side and never reorders one output's sum.
  *
  * BUILD-TIME PATHS of tenet_dense_f32 (one signature, chosen by the preprocessor, the same bits)
  *   gcc/clang with __AVX512F__: blocks of up to 16 vectors of 16 floats (256 outputs) held in
@@ -20,7 +29,7 @@
  *   gcc/clang with __AVX__ (AVX/AVX2, no AVX-512): the same, up to 8 vectors of 8 (ymm);
  *   gcc/clang with __SSE2__ (x86 without AVX) or on AArch64: up to 8 vectors of 4 floats;
  *       TENET_F32_MAX_NV (1, 2, 4, 8 or 16) caps the vectors per block (a tuning knob);
- *   TENET_F32_PORTABLE defined (in a generated header: <NAME>__F32_PORTABLE), -O0, or any other
+ *   TENET_F32_PORTABLE defined (in a generated header: <NAME>_P_F32_PORTABLE), -O0, or any other
  *       target (Cortex-M, RISC-V, 32-bit ARM, ...): the portable loop, one weight row per input
  *       across all outputs, which compilers vectorise where the target has SIMD.
  *   Every path computes each output as b[o] + x[0]*w[0,o] + x[1]*w[1,o] + ... with one float32
@@ -34,11 +43,25 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC push_options
+#pragma GCC optimize("fp-contract=off")
+#endif
+
 /* TENET-KERNELS-BEGIN */
 #if defined(__cplusplus)
 #define TENET_RESTRICT __restrict
 #else
 #define TENET_RESTRICT restrict
+#endif
+
+/* First in every function body that computes with floats: no contraction of x * w + acc into a
+ * fused multiply-add there (clang honours the standard pragma, scoped to the body; gcc ignores
+ * it and gets `#pragma GCC optimize("fp-contract=off")` around the functions instead). */
+#if defined(__clang__)
+#define TENET_FP_CONTRACT_OFF _Pragma("STDC FP_CONTRACT OFF")
+#else
+#define TENET_FP_CONTRACT_OFF
 #endif
 
 /* C99 compile-time check: the kernels assume IEEE-754 binary32 floats. */
@@ -70,6 +93,7 @@ static inline void tenet_dense_f32_ref(const float *TENET_RESTRICT x, size_t n_i
                                        const float *TENET_RESTRICT b, size_t n_out,
                                        float *TENET_RESTRICT y)
 {
+    TENET_FP_CONTRACT_OFF
     size_t o, i;
     for (o = 0; o < n_out; ++o) {
         float acc = b[o];
@@ -80,19 +104,23 @@ static inline void tenet_dense_f32_ref(const float *TENET_RESTRICT x, size_t n_i
     }
 }
 
-/* Portable dense loop over the outputs [o0, n_out): y[o] = b[o], then for each input i (one
- * weight row) y[o] = y[o] + x[i] * w[i * n_out + o]. Contiguous outputs in the inner loop, which
- * compilers turn into SIMD multiplies and adds; each y[o] still sums in ascending i. */
+/* Portable dense loop over the outputs [o0, n_out): y[o] = b[o] + x[0] * w[o], then for each
+ * further input i (one weight row) y[o] = y[o] + x[i] * w[i * n_out + o]. Contiguous outputs in
+ * the inner loop, which compilers turn into SIMD multiplies and adds; each y[o] still sums in
+ * ascending i. (The first input is folded into the bias pass: a plain y[o] = b[o] loop becomes
+ * a call to memcpy at -O2, which a no-libc firmware image lacks; the header calls nothing.) */
 static inline void tenet_dense_f32_cols(const float *TENET_RESTRICT x, size_t n_in,
                                         const float *TENET_RESTRICT w,
                                         const float *TENET_RESTRICT b, size_t n_out, size_t o0,
                                         float *TENET_RESTRICT y)
 {
+    TENET_FP_CONTRACT_OFF
     size_t o, i;
+    const float x0 = x[0];
     for (o = o0; o < n_out; ++o) {
-        y[o] = b[o];
+        y[o] = b[o] + x0 * w[o];
     }
-    for (i = 0; i < n_in; ++i) {
+    for (i = 1; i < n_in; ++i) {
         const float xi = x[i];
         const float *TENET_RESTRICT row = w + i * n_out;
         for (o = o0; o < n_out; ++o) {
@@ -146,6 +174,7 @@ static inline TENET_F32_VATTR void tenet_dense_f32_block(const float *TENET_REST
                                                          const float *TENET_RESTRICT b, size_t n_out,
                                                          size_t o, size_t nv, float *TENET_RESTRICT y)
 {
+    TENET_FP_CONTRACT_OFF
     tenet_f32_vec acc[TENET_F32_NV];
     size_t i, k;
     TENET_F32_UNROLL
@@ -175,6 +204,7 @@ static inline TENET_F32_VATTR void tenet_dense_f32_tail4(const float *TENET_REST
                                                          const float *TENET_RESTRICT b, size_t n_out,
                                                          size_t o, size_t r, float *TENET_RESTRICT y)
 {
+    TENET_FP_CONTRACT_OFF
     tenet_f32_vec4 acc = {0.0f, 0.0f, 0.0f, 0.0f};
     size_t i, k;
     for (k = 0; k < r; ++k) {
@@ -212,6 +242,7 @@ static inline void tenet_dense_f32(const float *TENET_RESTRICT x, size_t n_in,
                                    const float *TENET_RESTRICT b, size_t n_out,
                                    float *TENET_RESTRICT y)
 {
+    TENET_FP_CONTRACT_OFF
 #if TENET_F32_VW
     size_t o = 0;
     /* widest blocks first: a block of nv vectors reads nv * VW contiguous floats of each row */
@@ -266,6 +297,7 @@ static inline void tenet_normalize_f32(const float *TENET_RESTRICT obs,
                                        const float *TENET_RESTRICT std, size_t n,
                                        float *TENET_RESTRICT x)
 {
+    TENET_FP_CONTRACT_OFF
     size_t k;
     for (k = 0; k < n; ++k) {
         const float v = tenet_isfinite_f32(obs[k]) ? obs[k] : mean[k];
@@ -278,6 +310,7 @@ static inline void tenet_normalize_f32(const float *TENET_RESTRICT obs,
 static inline void tenet_clip_action_f32(const float *TENET_RESTRICT y, size_t n,
                                          float *TENET_RESTRICT act)
 {
+    TENET_FP_CONTRACT_OFF
     size_t k;
     for (k = 0; k < n; ++k) {
         float v = y[k];
@@ -288,5 +321,9 @@ static inline void tenet_clip_action_f32(const float *TENET_RESTRICT y, size_t n
     }
 }
 /* TENET-KERNELS-END */
+
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC pop_options
+#endif
 
 #endif /* TENET_F32_H */

@@ -2,7 +2,7 @@
  *
  * The single source of truth for the int8 kernels: ctest checks this file as it is, and
  * tenet-export copies the region between the KERNELS markers into every int8 header, renaming
- * `tenet_` / `TENET_` to the header's private prefix (`<name>__` / `<NAME>__`).
+ * `tenet_` / `TENET_` to the header's private prefix (`<name>_p_` / `<NAME>_P_`).
  * codegen/quantize.py holds the numpy reference of exactly this arithmetic; the two must agree
  * bit for bit (tests/test_int8.py).
  *
@@ -438,13 +438,29 @@ static inline void tenet_s8_requant16(__m512i acc, const int32_t *TENET_S8_RESTR
 /* Outputs per block of the host loop: 16 outputs = 64 weight bytes per group of four inputs. */
 #define TENET_S8_HOST_BLOCK 16
 
+/* xp = the four inputs x[0..3], repeated nb times (one per output of the block). */
+static inline void tenet_s8_host_repeat(const int8_t *TENET_S8_RESTRICT x, size_t nb, int16_t *TENET_S8_RESTRICT xp)
+{
+    const int16_t x0 = x[0], x1 = x[1], x2 = x[2], x3 = x[3];
+    size_t k;
+    for (k = 0; k < nb; ++k) {
+        xp[4u * k] = x0;
+        xp[4u * k + 1u] = x1;
+        xp[4u * k + 2u] = x2;
+        xp[4u * k + 3u] = x3;
+    }
+}
+
 /* sums[k] = b[k] + sum_i x[i] W[k][i] for the nb (<= TENET_S8_HOST_BLOCK) consecutive outputs
  * whose first weight word is at p, groups gstep = 4 * n_out bytes apart (INTERLEAVED LAYOUT).
  * a[4k + j] collects the products of input 4g + j and output k: each group of four inputs is
  * one elementwise pass over 4 * nb contiguous weight bytes and xp (the four inputs repeated),
  * which gcc and clang vectorise (SSE2/AVX2/NEON). Every product fits int16 (127 * 127 < 2^15);
  * the int32 partial sums cannot overflow (see accumulation above), so the result is the
- * reference's. */
+ * reference's. row >= 4.
+ * a[] starts as the first group's products (zeros past 4 * nb), not as a zero-fill of 4 * nb
+ * entries: nb is not a constant, and clang -O3 turns such a loop into a call to memset, which
+ * a no-libc image lacks (the header calls nothing). */
 static inline void tenet_s8_host_sums(const int8_t *TENET_S8_RESTRICT x, size_t row,
                                       const int8_t *TENET_S8_RESTRICT p, size_t gstep, size_t nb,
                                       const int32_t *TENET_S8_RESTRICT b, int32_t *TENET_S8_RESTRICT sums)
@@ -452,23 +468,17 @@ static inline void tenet_s8_host_sums(const int8_t *TENET_S8_RESTRICT x, size_t 
     int32_t a[4 * TENET_S8_HOST_BLOCK];
     int16_t xp[4 * TENET_S8_HOST_BLOCK];
     size_t g, k;
-    for (k = 0; k < 4u * nb; ++k) {
-        a[k] = 0;
+    for (k = 0; k < 4u * TENET_S8_HOST_BLOCK; ++k) { /* the biases in a[4k], zeros elsewhere */
+        a[k] = (k & 3u) == 0 && k < 4u * nb ? b[k / 4u] : 0;
     }
     for (g = 0; g < row; g += 4u, p += gstep) {
-        const int16_t x0 = x[g], x1 = x[g + 1u], x2 = x[g + 2u], x3 = x[g + 3u];
-        for (k = 0; k < nb; ++k) {
-            xp[4u * k] = x0;
-            xp[4u * k + 1u] = x1;
-            xp[4u * k + 2u] = x2;
-            xp[4u * k + 3u] = x3;
-        }
+        tenet_s8_host_repeat(x + g, nb, xp);
         for (k = 0; k < 4u * nb; ++k) {
             a[k] += (int16_t)(xp[k] * p[k]);
         }
     }
     for (k = 0; k < nb; ++k) {
-        sums[k] = b[k] + a[4u * k] + a[4u * k + 1u] + a[4u * k + 2u] + a[4u * k + 3u];
+        sums[k] = a[4u * k] + a[4u * k + 1u] + a[4u * k + 2u] + a[4u * k + 3u];
     }
 }
 

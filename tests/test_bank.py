@@ -126,10 +126,10 @@ def test_bank_header_text_and_errors(policies, quantized):
     assert "#define BANK_TASK_COUNT 4" in text
     assert "static const char *const bank_task_sentences[BANK_TASK_COUNT]" in text
     assert "static inline void bank_act_task(size_t task, const float *obs, float *act)" in text
-    assert text.count("TENET-KERNELS") == 0 and text.count("static inline void bank__dense_relu_s8(") == 1
+    assert text.count("TENET-KERNELS") == 0 and text.count("static inline void bank_p_dense_relu_s8(") == 1
     assert text == emit_c.render_bank(quantized, name="bank", precision="int8")  # deterministic
     f32 = emit_c.render_bank(policies, name="bank")
-    assert f32.count("static inline void bank__dense_f32(") == 1 and "Precision:     float32" in f32
+    assert f32.count("static inline void bank_p_dense_f32(") == 1 and "Precision:     float32" in f32
     with pytest.raises(TenetError, match="duplicate sentence"):
         emit_c.render_bank([policies[0], policies[1], policies[0]])
 

@@ -164,8 +164,8 @@ static size_t put(float *out, size_t at, const float *src, size_t n) {{ memcpy(o
 __attribute__((visibility("default"))) size_t dump(float *out)
 {{
     size_t at = 0;
-    at = put(out, at, tenet_policy__obs_mean, TENET_POLICY_OBS_DIM);
-    at = put(out, at, tenet_policy__obs_std, TENET_POLICY_OBS_DIM);
+    at = put(out, at, tenet_policy_p_obs_mean, TENET_POLICY_OBS_DIM);
+    at = put(out, at, tenet_policy_p_obs_std, TENET_POLICY_OBS_DIM);
 {layers}
     return at;
 }}
@@ -179,8 +179,8 @@ def test_literals_are_the_exact_float32_values(tmp_path, policy):
     header = write_header(tmp_path, policy)
     layer_lines = []
     for k, (w, b) in enumerate(policy.layers):
-        layer_lines.append(f"    at = put(out, at, tenet_policy__w{k}, {w.size});")
-        layer_lines.append(f"    at = put(out, at, tenet_policy__b{k}, {b.size});")
+        layer_lines.append(f"    at = put(out, at, tenet_policy_p_w{k}, {w.size});")
+        layer_lines.append(f"    at = put(out, at, tenet_policy_p_b{k}, {b.size});")
     (tmp_path / "dump.c").write_text(DUMP_C.format(header=header.name, layers="\n".join(layer_lines)))
     compile_ok(["gcc", "-std=c99", "-O1", "-shared", "-fPIC", "dump.c", "-o", "libdump.so"], tmp_path)
     expected = [policy.obs_mean, policy.obs_std]

@@ -78,21 +78,21 @@ INTERNALS_C = r"""
 int main(void)
 {{
     float obs[{P}_OBS_DIM], act[{P}_ACT_DIM];
-    int8_t x[{P}__L0_ROW], h0[{P}__L1_ROW], h1[{P}__L2_ROW];
-    uint32_t scratch[{P}__SCRATCH_WORDS];
-    const {p}__params *prm = &{p}__tasks[0];
+    int8_t x[{P}_P_L0_ROW], h0[{P}_P_L1_ROW], h1[{P}_P_L2_ROW];
+    uint32_t scratch[{P}_P_SCRATCH_WORDS];
+    const {p}_p_params *prm = &{p}_p_tasks[0];
     size_t k;
     while (fread(obs, sizeof obs, 1, stdin) == 1) {{
-        for (k = 0; k < {P}__L0_ROW; ++k) x[k] = 0;
-        for (k = 0; k < {P}__L1_ROW; ++k) h0[k] = 0;
-        for (k = 0; k < {P}__L2_ROW; ++k) h1[k] = 0;
-        {p}__quantize_input_s8(obs, {p}__obs_mean, prm->in_mul, {P}_OBS_DIM, x);
-        {p}__dense_relu_s8(x, {P}__L0_ROW, prm->w0, prm->b0, prm->m0, prm->s0, {P}__L0_OUT, scratch, h0);
-        {p}__dense_relu_s8(h0, {P}__L1_ROW, prm->w1, prm->b1, prm->m1, prm->s1, {P}__L1_OUT, scratch, h1);
-        {p}__dense_out_s8(h1, {P}__L2_ROW, prm->w2, prm->b2, prm->deq, {P}_ACT_DIM, scratch, act);
+        for (k = 0; k < {P}_P_L0_ROW; ++k) x[k] = 0;
+        for (k = 0; k < {P}_P_L1_ROW; ++k) h0[k] = 0;
+        for (k = 0; k < {P}_P_L2_ROW; ++k) h1[k] = 0;
+        {p}_p_quantize_input_s8(obs, {p}_p_obs_mean, prm->in_mul, {P}_OBS_DIM, x);
+        {p}_p_dense_relu_s8(x, {P}_P_L0_ROW, prm->w0, prm->b0, prm->m0, prm->s0, {P}_P_L0_OUT, scratch, h0);
+        {p}_p_dense_relu_s8(h0, {P}_P_L1_ROW, prm->w1, prm->b1, prm->m1, prm->s1, {P}_P_L1_OUT, scratch, h1);
+        {p}_p_dense_out_s8(h1, {P}_P_L2_ROW, prm->w2, prm->b2, prm->deq, {P}_ACT_DIM, scratch, act);
         fwrite(x, 1, {P}_OBS_DIM, stdout);
-        fwrite(h0, 1, {P}__L0_OUT, stdout);
-        fwrite(h1, 1, {P}__L1_OUT, stdout);
+        fwrite(h0, 1, {P}_P_L0_OUT, stdout);
+        fwrite(h1, 1, {P}_P_L1_OUT, stdout);
         fwrite(act, sizeof act, 1, stdout);
         {p}_act(obs, act); /* the public function must give the same bits */
         fwrite(act, sizeof act, 1, stdout);
@@ -142,8 +142,8 @@ def host_has_avx512_vnni() -> bool:
     return all(f"#define {m} 1" in out for m in ("__AVX512F__", "__AVX512BW__", "__AVX512VL__", "__AVX512VNNI__"))
 
 
-@pytest.mark.parametrize("defines", [("-DTENET_POLICY__S8_NO_SIMD", "-DTENET_POLICY__S8_NO_HOST"),
-                                     ("-DTENET_POLICY__S8_EMULATE_DSP",),
+@pytest.mark.parametrize("defines", [("-DTENET_POLICY_P_S8_NO_SIMD", "-DTENET_POLICY_P_S8_NO_HOST"),
+                                     ("-DTENET_POLICY_P_S8_EMULATE_DSP",),
                                      ("-march=native",)], ids=["portable", "dsp-emulated", "native"])
 def test_every_integer_matches_numpy(tmp_path, quantized, policy, defines):
     """Every path (portable loop, DSP loop on emulated instructions, and with -march=native the
@@ -151,8 +151,8 @@ def test_every_integer_matches_numpy(tmp_path, quantized, policy, defines):
     header = write_header(tmp_path, quantized)
     obs = np.concatenate([synthetic_obs(policy, 1500, 3), adversarial_obs(policy), recorded_obs()])
     check_all_bits(run_internals(tmp_path, header, obs, defines, opt="-O3"), quantized, obs, "+".join(defines))
-    assert "TENET_POLICY__S8_DSP" in header.read_text()
-    want = {"-DTENET_POLICY__S8_NO_SIMD": "portable", "-DTENET_POLICY__S8_EMULATE_DSP": "dsp",
+    assert "TENET_POLICY_P_S8_DSP" in header.read_text()
+    want = {"-DTENET_POLICY_P_S8_NO_SIMD": "portable", "-DTENET_POLICY_P_S8_EMULATE_DSP": "dsp",
             "-march=native": "avx512" if host_has_avx512_vnni() else "host"}[defines[0]]
     assert selected_path(tmp_path, header, defines) == want  # 64-bit host: never the slow loop by default
     if defines == ("-march=native",) and host_has_avx512_vnni():
@@ -168,7 +168,7 @@ def selected_path(tmp_path: Path, header: Path, flags: tuple[str, ...]) -> str:
     src.write_text(f'#include "{header.name}"\n')
     out = subprocess.run(["gcc", *STRICT, *flags, "-dM", "-E", f"-I{tmp_path}", str(src)], capture_output=True,
                          text=True, check=True).stdout
-    on = {m for m in ("DSP", "AVX512", "HOST") if f"#define TENET_POLICY__S8_{m} 0" not in out}
+    on = {m for m in ("DSP", "AVX512", "HOST") if f"#define TENET_POLICY_P_S8_{m} 0" not in out}
     return {frozenset({"DSP"}): "dsp", frozenset({"AVX512"}): "avx512", frozenset({"HOST"}): "host",
             frozenset(): "portable"}.get(frozenset(on), "+".join(sorted(on)))
 
@@ -184,7 +184,7 @@ def test_host_loop_matches_numpy(tmp_path, quantized, policy, march):
     if not gcc_accepts(f"-march={march}"):
         pytest.skip(f"gcc does not accept -march={march} (not an x86 host)")
     header = write_header(tmp_path, quantized)
-    flags = (f"-march={march}", "-DTENET_POLICY__S8_NO_SIMD", *(("-DTENET_POLICY__S8_FORCE_HOST",) if march == "x86-64" else ()))
+    flags = (f"-march={march}", "-DTENET_POLICY_P_S8_NO_SIMD", *(("-DTENET_POLICY_P_S8_FORCE_HOST",) if march == "x86-64" else ()))
     assert selected_path(tmp_path, header, flags) == "host"
     obs = np.concatenate([synthetic_obs(policy, 1000, 9), adversarial_obs(policy, 300), recorded_obs()])
     for cc in ("gcc", "clang") if shutil.which("clang") else ("gcc",):

@@ -180,3 +180,26 @@ def test_quantities_on_for_a_suite_without_numbers_is_one_line(tmp_path):
                            "--out", str(tmp_path / "x.safetensors")], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "carry no quantities" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "x.safetensors").exists()
+
+
+def _export(tmp_path, *args):
+    return subprocess.run([sys.executable, "-m", "tenet.codegen.cli", *args], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=180)
+
+
+def test_export_prints_and_records_the_quantities_it_read(tmp_path):
+    proc = _export(tmp_path, "Walk in the direction of 135 degrees", "--checkpoint", "ant-dir", "-o", "ant.h")
+    assert proc.returncode == 0, proc.stderr
+    assert "quantities read: heading 135 deg" in proc.stdout
+    header = (tmp_path / "ant.h").read_text()
+    assert " *   Quantities read from the sentence (beside its embedding): heading 135 deg" in header
+    missing = _export(tmp_path, "Walk east", "--checkpoint", "ant-dir", "-o", "east.h")
+    assert missing.returncode == 0 and "warning: the sentence names no heading" in missing.stderr
+    bad = _export(tmp_path, "Walk at 1..5 degrees", "--checkpoint", "ant-dir", "-o", "bad.h")
+    assert bad.returncode == 2 and "malformed number '1..5'" in bad.stderr and not (tmp_path / "bad.h").exists()
+    assert len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_a_header_of_a_checkpoint_without_quantities_says_nothing_of_them(tmp_path):
+    proc = _export(tmp_path, "open the drawer", "-o", "d.h")
+    assert proc.returncode == 0 and "quantities" not in proc.stdout and "Quantities" not in (tmp_path / "d.h").read_text()

@@ -42,7 +42,8 @@ def test_harness_for_a_header(tmp_path):
     header.write_text(render_header(policy, name="window", filename="window.h", command="pytest"))
     build = tmp_path / "build"
     out = cmake_ctest(build, f"-DTENET_POLICY_HEADER={header}")
-    for name in ("policy_finite_clipped_actions", "policy_O2_O3_bit_identical", "policy_bench_smoke"):
+    for name in ("policy_finite_clipped_actions", "policy_O2_O3_bit_identical", "policy_bench_smoke",
+                 "policy_float_contract_without_the_flag"):
         assert name in out
     # the CMake-built shared library is the same C ABI that cffi loads
     lib = CPolicy(build / "libtenet_policy.so")
