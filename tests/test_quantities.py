@@ -203,3 +203,11 @@ def test_export_prints_and_records_the_quantities_it_read(tmp_path):
 def test_a_header_of_a_checkpoint_without_quantities_says_nothing_of_them(tmp_path):
     proc = _export(tmp_path, "open the drawer", "-o", "d.h")
     assert proc.returncode == 0 and "quantities" not in proc.stdout and "Quantities" not in (tmp_path / "d.h").read_text()
+
+
+@pytest.mark.parametrize("sentence", ["Pick up the puck and place it at x=5.2, y=84.1, z=17.3",
+                                      "Pick up the puck and place it at x = 5.2 cm, y = 84.1 cm, z = 17.3 cm"])
+def test_the_shipped_ml1_checkpoint_reads_the_goal_of_a_sentence(tmp_path, sentence):
+    proc = _export(tmp_path, sentence, "--checkpoint", "ml1-pick-place", "-o", "p.h")
+    assert proc.returncode == 0, proc.stderr
+    assert "quantities read: x 5.2 cm, y 84.1 cm, z 17.3 cm" in proc.stdout

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from tenet.errors import TenetError
 
-SHIPPED = ("mt50", "cheetah-vel", "cheetah-dir", "ant-dir")  # each <name>.safetensors beside this file
+SHIPPED = ("mt50", "ml1-pick-place", "cheetah-vel", "cheetah-dir", "ant-dir")  # each <name>.safetensors beside this file
 DEFAULT = "mt50"
 
 
