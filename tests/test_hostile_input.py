@@ -147,9 +147,10 @@ def test_huge_sizes_are_refused_before_allocating(random_ckpt, tmp_path):
     """A 39K-parameter file whose config claims a 100,000-wide layer: refused by the header check,
     in a fresh process whose peak memory stays far below what that layer would take (1.35 GB)."""
     bad = _rewritten(random_ckpt, tmp_path / "huge.safetensors", _set(("policy_spec", "hidden"), [100000]))
-    code = ("import resource, sys\nfrom tenet.checkpoint import load_checkpoint\nfrom tenet.errors import TenetError\n"
+    # peak memory of this process image: VmHWM (ru_maxrss would include the forked pytest's pages)
+    code = ("from tenet.checkpoint import load_checkpoint\nfrom tenet.errors import TenetError\n"
             f"try:\n    load_checkpoint({str(bad)!r})\nexcept TenetError as e:\n    print('refused', e)\n"
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+            "print([l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM')][0])")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     refused, peak_kb = proc.stdout.splitlines()
     assert refused.startswith("refused") and int(peak_kb) < 900_000, proc.stdout
