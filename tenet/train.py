@@ -35,7 +35,7 @@ from tenet.hypernet import HEAD_DTYPES, HyperConfig, TeNet
 from tenet.paths import check_output_path
 from tenet.policy import PolicySpec, TorchPolicy, batched_forward
 from tenet.quantities import QuantitySlot, feature_dim, fitted_slots, sentence_features, spec_to_dict
-from tenet.suites import Suite, get_suite
+from tenet.suites import SUITE_NAMES, Suite, get_suite, suite_class
 from tenet.text import TextEncoder, load_encoder
 
 PROG = "tenet-train"
@@ -133,8 +133,9 @@ def check_config(config: TrainConfig) -> Suite:
             raise TenetError(f"{flag} must be >= 0 (got {value})")
     parse_hidden(config.hidden)
     if config.quantities == "on" and not suite.quantity_slots:
+        with_numbers = [name for name in SUITE_NAMES if suite_class(name).quantity_slots]
         raise TenetError(f"--quantities on: the sentences of {suite.name} carry no quantities "
-                         f"(suites with numbers: cheetah-vel, ant-dir, ml1-pick-place)")
+                         f"(suites with numbers: {', '.join(with_numbers)})")
     expert_tag(suite, config.expert)  # an expert the suite does not offer fails before any collection
     if config.head_dtype not in HEAD_DTYPES:
         raise TenetError(f"--head-dtype must be one of {', '.join(HEAD_DTYPES)} (got {config.head_dtype!r})")
