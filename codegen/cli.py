@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tenet.cli import limit_threads, options, printable, run_main, warn
+from tenet.cli import limit_threads, options, printable, run_main, undecodable, warn
 from tenet.cli.options import option
 from tenet.codegen.emit_c import bank_weight_bytes, check_name, render_bank, render_header
 from tenet.codegen.quantize import QuantizedPolicy, quantize_supplied
@@ -66,15 +66,6 @@ def resolve_format(output: Path, fmt: str | None) -> str:
         return _SUFFIX_FORMAT[output.suffix.lower()]
     except KeyError:
         raise TenetError(f"cannot tell the format from '{output.name}': use a .h or .onnx suffix or --format") from None
-
-
-def undecodable(text: str) -> bool:
-    """True if `text` holds bytes that were not UTF-8 (Python keeps them as lone surrogates)."""
-    try:
-        text.encode("utf-8")
-    except UnicodeEncodeError:
-        return True
-    return False
 
 
 def shown_bytes(text: str) -> str:

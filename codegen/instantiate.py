@@ -16,7 +16,7 @@ from tenet.checkpoint import Checkpoint, load_checkpoint
 from tenet.codegen.sentence import EXTRAPOLATION_COSINE, Nearest, nearest_training_text, normalise_sentence
 from tenet.errors import TenetError
 from tenet.policy import PolicySpec, TorchPolicy, reference_act, unflatten
-from tenet.quantities import describe, outside_range
+from tenet.quantities import describe, reading_notes
 from tenet.suites import suite_class
 from tenet.text import load_encoder
 
@@ -153,7 +153,4 @@ def quantities_read(ckpt: Checkpoint, sentence: str) -> dict:
     if not slots:
         return {}
     values = ckpt.quantities(sentence)
-    missing = [f"the sentence names no {s.name}: the policy sees it as absent"
-               for s, v in zip(slots, values) if not np.isfinite(v)]
-    notes = [f"{note}: the policy extrapolates" for note in outside_range(values, slots)]
-    return {"quantities": describe(values, slots), "quantity_notes": tuple(notes + missing)}
+    return {"quantities": describe(values, slots), "quantity_notes": tuple(reading_notes(values, slots))}

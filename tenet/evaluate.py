@@ -38,7 +38,7 @@ from tenet.cli.options import option
 from tenet.errors import TenetError
 from tenet.paths import check_output_path, write_atomic
 from tenet.policy import TorchPolicy
-from tenet.quantities import describe, outside_range
+from tenet.quantities import describe, reading_notes
 from tenet.recipes.plot import check_plot_path
 from tenet.runtime import limit_threads
 from tenet.suites import Suite, get_suite
@@ -297,11 +297,8 @@ def report_quantities(ckpt: Checkpoint, sentence: str) -> None:
         return
     values = ckpt.quantities(sentence)
     print(f"{PROG}: quantities read: {describe(values, slots)}", file=sys.stderr, flush=True)
-    for note in outside_range(values, slots):
-        warn(PROG, f"{note}: the policy extrapolates")
-    missing = [s.name for s, v in zip(slots, values) if not np.isfinite(v)]
-    if missing:
-        warn(PROG, f"the instruction names no {', '.join(missing)}: the policy sees it as absent")
+    for note in reading_notes(values, slots):
+        warn(PROG, note)
 
 
 @dataclass

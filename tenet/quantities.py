@@ -294,6 +294,14 @@ def outside_range(values: np.ndarray, slots: tuple[QuantitySlot, ...]) -> list[s
     return notes
 
 
+def reading_notes(values: np.ndarray, slots: tuple[QuantitySlot, ...]) -> list[str]:
+    """Warnings about what a sentence gave: numbers beyond the training range, slots it left empty."""
+    values = np.asarray(values, np.float64).ravel()
+    notes = [f"{note}: the policy extrapolates" for note in outside_range(values, slots)]
+    return notes + [f"the sentence names no {s.name}: the policy sees it as absent"
+                    for s, v in zip(slots, values) if not np.isfinite(v)]
+
+
 def describe(values: np.ndarray, slots: tuple[QuantitySlot, ...]) -> str:
     """'velocity 1.5 m/s' / 'x 10 cm, y 85 cm, z 20 cm' / 'heading none'."""
     return ", ".join(f"{s.name} {v:g} {s.unit}" if np.isfinite(v) else f"{s.name} none"

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from tenet import bert
+from tenet.cli import undecodable
 from tenet.errors import TenetError
 from tenet.paths import atomic_output, cache_dir
 
@@ -192,10 +193,8 @@ def check_instruction(text: str) -> str:
     text = " ".join(text.split())
     if not text:
         raise TenetError("the instruction is empty")
-    try:
-        text.encode("utf-8")
-    except UnicodeEncodeError:
-        raise TenetError("the instruction is not valid UTF-8 text") from None
+    if undecodable(text):
+        raise TenetError("the instruction is not valid UTF-8 text")
     return text
 
 

@@ -120,7 +120,7 @@ def lr_at(step: int, total: int, peak: float, warmup: int = 500) -> float:
 def check_config(config: TrainConfig) -> Suite:
     """Refuse a bad configuration before any data is collected; -> the suite."""
     suite = get_suite(config.suite)
-    episodes = suite.default_episodes if config.episodes is None else config.episodes
+    episodes, _ = suite.collection(config.episodes, config.dart)
     if config.steps <= 0 or episodes <= 0 or config.batch_per_task <= 0 or config.tasks_per_step <= 0:
         raise TenetError("--steps, --episodes, --batch-per-task and --tasks-per-step must be positive")
     if config.cond_dim <= 0 or config.threads <= 0 or config.workers <= 0 or config.eval_episodes <= 0:
@@ -157,8 +157,7 @@ def plan_run(config: TrainConfig, suite: Suite) -> tuple[list[str], Path]:
 
 def plain_demos(config: TrainConfig, suite: Suite, tasks: list[str]) -> Demos:
     """The run's expert demonstrations (collected once, then cached)."""
-    episodes = suite.default_episodes if config.episodes is None else config.episodes
-    dart = suite.default_dart if config.dart is None else config.dart
+    episodes, dart = suite.collection(config.episodes, config.dart)
     return load_demos(suite, episodes, dart_sigma=dart, seed=config.data_seed, tasks=tasks, workers=config.workers,
                       progress=config.progress, expert=config.expert)
 

@@ -25,6 +25,15 @@ def printable(text: str) -> str:
     return "".join(out)
 
 
+def undecodable(text: str) -> bool:
+    """True if `text` holds bytes that were not UTF-8 (Python keeps them as lone surrogates)."""
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return True
+    return False
+
+
 def warn(prog: str, message: str) -> None:
     """Print a one-line warning to stderr (used for truncation, extrapolation, ...)."""
     print(f"{prog}: warning: {printable(message)}", file=sys.stderr, flush=True)

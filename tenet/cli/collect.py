@@ -46,8 +46,7 @@ def _main(argv: list[str] | None) -> int:
         tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
         for t in tasks:
             suite.check_task(t)
-    episodes = suite.default_episodes if args.episodes is None else args.episodes
-    dart = suite.default_dart if args.dart is None else args.dart
+    episodes, dart = suite.collection(args.episodes, args.dart)
     t0 = time.perf_counter()
     did = collect(suite, episodes, dart, args.seed, tasks, workers=args.workers,
                   progress=not args.no_progress, expert=args.expert)

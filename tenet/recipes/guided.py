@@ -112,7 +112,7 @@ def train_guided(config: TrainConfig, options: GuidedOptions, command: str, augm
     else:
         checkpoint = fit(config, command, suite, tasks, encoder, plain_demos(config, suite, tasks), round_path(out, 0),
                          augment=augment, recipe_args=recipe_args, grounding=grounding)
-    dart = suite.default_dart if config.dart is None else config.dart
+    _, dart = suite.collection(config.episodes, config.dart)
     rounds: list[Demos] = []
     round_config = replace(config, steps=options.guided_steps or config.steps)
     for k in range(1, options.guided_rounds + 1):

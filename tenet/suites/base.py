@@ -81,6 +81,11 @@ class Suite:
     default_dart: float = 0.0
     """DART noise std on executed actions when a collection does not say (tenet-collect)."""
 
+    def collection(self, episodes: int | None, dart: float | None) -> tuple[int, float]:
+        """Expert episodes per task and DART noise of a collection: the given ones, else the suite's."""
+        return (self.default_episodes if episodes is None else episodes,
+                self.default_dart if dart is None else dart)
+
     @property
     def keeps_failed_episodes(self) -> bool:
         """Return-only suites train on every episode: there is no success to filter by."""
