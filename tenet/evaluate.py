@@ -263,7 +263,7 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
         settings={
             "checkpoint": str(ckpt.path), "checkpoint_sha256": ckpt.sha256, "suite": suite.name,
             "encoder": encoder.id, "levels": list(sentence_sets), "episodes": args.episodes,
-            "seed": args.seed, "backend": args.backend, "precision": args.precision, "split": "test",
+            "seed": args.seed, "train_seed": ckpt.config.get("train_args", {}).get("seed"), "backend": args.backend, "precision": args.precision, "split": "test",
             "workers": args.workers,
             "quantities": [s.name for s in ckpt.quantity_slots] or "off", "grounding": variant(ckpt),
             "instruction": args.instruction, "task": args.task,

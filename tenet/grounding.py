@@ -167,11 +167,14 @@ def sample_windows(index: EpisodeIndex, states: Tensor | np.ndarray, actions: Te
 class TrajectoryEncoder(nn.Module):
     """f_traj: a window of (state, action) steps -> z_xi in the space of g(z) (Prompt-DT style).
 
-    Per step a state token and an action token (separate linear embeddings) plus a learned
-    timestep embedding, interleaved s_0, a_0, s_1, a_1, ... (2W tokens); a pre-norm transformer
-    encoder (bidirectional: the window is summarised, not continued); masked mean over the valid
-    tokens; a linear map to cond_dim and a LayerNorm, as g(z) ends in one, so both sides share
-    one scale (||c||^2 ~ cond_dim) and neither can shrink to zero to satisfy the MSE.
+    One token per step: the embedded state plus the embedded action plus a learned timestep
+    embedding (W tokens). Prompt-DT interleaves separate state and action tokens because it
+    predicts each action from the tokens before it; a summary of the whole window needs no such
+    order, and one token per step halves the sequence, which is most of grounding's cost per
+    training step (docs/results/quantities-and-grounding.md). A pre-norm transformer encoder
+    (bidirectional: the window is summarised, not continued); masked mean over the valid steps;
+    a linear map to cond_dim and a LayerNorm, as g(z) ends in one, so both sides share one scale
+    (||c||^2 ~ cond_dim) and neither can shrink to zero to satisfy the MSE.
     """
 
     def __init__(self, obs_dim: int, act_dim: int, cond_dim: int, width: int = 128, layers: int = 2,
@@ -194,13 +197,10 @@ class TrajectoryEncoder(nn.Module):
         ignores them as keys and the pooling leaves them out. A window with no valid step gives
         the encoder's constant output for an empty window (finite), not NaN."""
         mask = mask.bool()
-        batch, window = mask.shape
         keep = mask.unsqueeze(-1).to(states.dtype)
         t = self.time_embed(timesteps.long().clamp(0, self.max_timestep - 1) * mask.long())
-        s_tok = self.state_embed(states * keep) + t
-        a_tok = self.action_embed(actions * keep) + t
-        tokens = self.embed_norm(torch.stack([s_tok, a_tok], dim=2).reshape(batch, 2 * window, -1))
-        token_mask = mask.repeat_interleave(2, dim=1)  # (B, 2W), True = valid
+        tokens = self.embed_norm(self.state_embed(states * keep) + self.action_embed(actions * keep) + t)
+        token_mask = mask  # (B, W), True = valid
         empty = ~token_mask.any(dim=1)
         # An all-padding row would softmax over nothing (NaN); let it attend to its own (zeroed)
         # tokens instead. Its pooled value is still zero, since the pooling weights stay False.

@@ -56,9 +56,9 @@ class TrainConfig:
                                         "successful ones)")
     dart: float | None = option(None, "DART noise std on executed actions during collection, labels stay clean "
                                       "(default: the suite's)")
-    expert: str = option("", "demonstrator: '' = the suite's own (Meta-World scripted, locomotion MPPI); ant-dir also "
-                             "takes 'ppo' (the shipped heading-frame PPO expert, tenet/experts/ppo.py) or a PPO expert "
-                             "file")
+    expert: str = option("", "demonstrator: '' = the suite's own (Meta-World scripted, locomotion MPPI); ant-dir and "
+                             "cheetah-vel also take 'ppo' (the shipped goal-conditioned PPO expert, tenet/experts/ppo.py) "
+                             "or a PPO expert file")
     data_seed: int = option(0, "seed of the demo collection (kept apart from the training seed so seeds share data)")
     tasks_per_step: int = option(10, "tasks per optimiser step (all tasks when the suite has fewer)")
     batch_per_task: int = option(256, "demo states per task per step")

@@ -72,12 +72,20 @@ def test_metaworld_levels_and_counts(metaworld: dict) -> None:
     assert not short, "\n".join(short)
 
 
+def _typed(level: str, s: str) -> bool:
+    """A training sentence written the way a user types one (#18 item 4): all lowercase and ending
+    in a letter, without a final full stop.  Held-out sentences keep their final punctuation."""
+    return level == "l0" and s == s.lower() and s[-1:].isalpha()
+
+
 def test_metaworld_sentence_form(metaworld: dict) -> None:
     bad = []
     for task, levels in metaworld["tasks"].items():
         for level in LEVELS:
             for s in levels[level]:
-                if not isinstance(s, str) or not s or s != s.strip() or not s.endswith(END_PUNCT):
+                if not isinstance(s, str) or not s or s != s.strip():
+                    bad.append(f"{task}/{level}: {s!r}")
+                elif not (s.endswith(END_PUNCT) or _typed(level, s)):
                     bad.append(f"{task}/{level}: {s!r}")
                 elif "{" in s or "}" in s or "  " in s:
                     bad.append(f"{task}/{level}: stray brace or double space: {s!r}")

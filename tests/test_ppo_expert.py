@@ -1,5 +1,5 @@
-"""The heading-frame PPO expert (Ant-Dir): its file format, its symmetry, its trainer's entry point,
-collection with it, and the shipped expert's quality.
+"""The goal-conditioned PPO experts (Ant-Dir's heading frame, Cheetah-Vel's goal input): the file
+format, the symmetry, the trainer's entry point, collection with them, and the shipped expert's quality.
 
 Training runs a few hundred steps (the point is the entry point and the file, not the return); the
 shipped expert is checked on one real 200-step episode.
@@ -17,18 +17,21 @@ import pytest
 
 from tenet.data import collect, naming, store
 from tenet.errors import TenetError
-from tenet.experts import expert_tag
+from tenet.experts import expert_tag, make_expert
 from tenet.experts.ppo import PPOExpert, load_expert, resolve_ppo_expert, save_expert, shipped_expert_path
 from tenet.experts.ppo_train import PPOConfig, train_ppo
 from tenet.suites import get_suite
 from tenet.suites.locomotion.symmetry import rotate_ant_observations
 
 
-def random_expert(path, seed: int = 0, hidden: int = 16):
+def random_expert(path, seed: int = 0, hidden: int = 16, suite: str = "ant-dir"):
+    """Ant-Dir: a heading-frame file as written before frames existed (no "frame" key);
+    Cheetah-Vel: a goal-input file (observation + target speed)."""
     rng = np.random.default_rng(seed)
-    shapes = [(hidden, 27), (hidden,), (hidden, hidden), (hidden,), (8, hidden), (8,)]
+    n_in, n_out, config = (27, 8, {"suite": suite}) if suite == "ant-dir" else (21, 6, {"suite": suite, "frame": "goal-input"})
+    shapes = [(hidden, n_in), (hidden,), (hidden, hidden), (hidden,), (n_out, hidden), (n_out,)]
     weights = [rng.normal(0.0, 0.5, s) for s in shapes]
-    save_expert(path, weights, rng.normal(0.0, 0.1, 27), rng.uniform(0.5, 2.0, 27), {"suite": "ant-dir"})
+    save_expert(path, weights, rng.normal(0.0, 0.1, n_in), rng.uniform(0.5, 2.0, n_in), config)
     return path
 
 
@@ -61,6 +64,33 @@ def test_expert_file_round_trips_and_is_heading_equivariant(tmp_path):
     assert np.abs(PPOExpert(policy, 90.0).act(obs[5]) - base[5]).max() > 1e-3
 
 
+def test_goal_input_expert_reads_the_target_speed(tmp_path):
+    """Cheetah-Vel: the target speed is the actor's last input; another speed, another action."""
+    suite = get_suite("cheetah-vel")
+    path = random_expert(tmp_path / "cv.safetensors", suite="cheetah-vel")
+    policy = load_expert(path)
+    assert policy.frame == "goal-input" and policy.weights[0].shape == (16, suite.obs_dim + 1)
+    env = suite.make_env(suite.train_tasks[0], "train", 0)
+    obs, _ = env.reset()
+    slow, fast = PPOExpert(policy, 0.5), PPOExpert(policy, 2.5)
+    np.testing.assert_allclose(slow.act(obs), policy(np.append(obs, 0.5)[None])[0], atol=1e-6)
+    assert np.abs(slow.act(obs) - fast.act(obs)).max() > 1e-3
+    assert isinstance(make_expert(suite, suite.train_tasks[0], str(path)), PPOExpert)
+
+
+def test_an_expert_file_for_another_suite_is_refused(tmp_path):
+    ant, cheetah = random_expert(tmp_path / "a.safetensors"), random_expert(tmp_path / "c.safetensors", suite="cheetah-vel")
+    with pytest.raises(TenetError, match="for ant-dir, not cheetah-vel"):
+        expert_tag(get_suite("cheetah-vel"), str(ant))
+    with pytest.raises(TenetError, match="for cheetah-vel, not ant-dir"):
+        expert_tag(get_suite("ant-dir"), str(cheetah))
+    unnamed = tmp_path / "u.safetensors"  # no suite recorded: the input size still has to fit
+    policy = load_expert(ant)
+    save_expert(unnamed, list(policy.weights), policy.obs_mean, policy.obs_var, {"frame": "goal-input"})
+    with pytest.raises(TenetError, match="takes 27 inputs"):
+        expert_tag(get_suite("cheetah-vel"), str(unnamed))
+
+
 def test_load_expert_refuses_what_is_not_an_expert(tmp_path, random_ckpt):
     with pytest.raises(TenetError, match="does not exist"):
         load_expert(tmp_path / "missing.safetensors")
@@ -83,7 +113,12 @@ def test_train_ppo_returns_the_expert_layout_and_refuses_other_suites():
     assert summary["steps"] == 256 and obs_rms.mean.shape == (27,) and np.all(obs_rms.var > 0)
     with pytest.raises(TenetError, match="heading"):
         train_ppo(get_suite("cheetah-dir"), PPOConfig(total_steps=128, envs=1, rollout_steps=128), progress=False)
-
+    cheetah = get_suite("cheetah-vel")  # goal input: one more input column, the target speed
+    weights, obs_rms, _ = train_ppo(cheetah, PPOConfig(total_steps=128, envs=2, rollout_steps=64, epochs=1,
+                                                       minibatches=2, hidden=8), progress=False)
+    assert weights[0].shape == (8, cheetah.obs_dim + 1) and weights[-1].shape == (cheetah.act_dim,)
+    speeds = obs_rms.mean[-1]
+    assert 0.075 <= speeds <= 3.0  # the sampled targets lie in the suite's range
 
 def test_trainer_entry_point_writes_a_loadable_expert(tmp_path):
     out = tmp_path / "expert.safetensors"
@@ -91,13 +126,14 @@ def test_trainer_entry_point_writes_a_loadable_expert(tmp_path):
            "--out", str(out), "--no-progress"]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
-    assert "wrote" in done.stdout and "held-out headings" in done.stdout
+    assert "wrote" in done.stdout and "held-out tasks" in done.stdout
     policy = load_expert(out)
     assert policy.config["suite"] == "ant-dir" and policy.config["ppo"]["total_steps"] == 256
     scored = subprocess.run([sys.executable, "-m", "tenet.cli.ppo", "--evaluate", str(out), "--episodes", "1"],
                             capture_output=True, text=True, timeout=300)
     assert scored.returncode == 0, scored.stderr[-2000:]
-    assert "training headings (45): mean return" in scored.stdout and "held-out headings (5)" in scored.stdout
+    assert "training tasks (45): mean return" in scored.stdout and "held-out tasks (5)" in scored.stdout
+    assert "heading_abs_error" in scored.stdout
     for argv, message in ((["--steps", "10", "--out", str(tmp_path / "x")], "--steps must be at least"),
                           (["--out", str(tmp_path / "no" / "x.safetensors")], "does not exist"),
                           ([], "--out is required")):
@@ -132,7 +168,7 @@ def test_an_expert_the_suite_lacks_is_refused_up_front(tmp_path):
     with pytest.raises(TenetError, match="only the metaworld-scripted expert"):
         expert_tag(get_suite("mt10"), "ppo")
     assert expert_tag(get_suite("ant-dir"), "") == expert_tag(get_suite("ant-dir"), "mppi") == ""
-    for argv in (["tenet-collect", "--suite", "cheetah-vel", "--expert", "ppo"],
+    for argv in (["tenet-collect", "--suite", "cheetah-dir", "--expert", "ppo"],
                  ["tenet-train", "--suite", "mt10", "--expert", "ppo", "--out", str(tmp_path / "m.safetensors")]):
         done = subprocess.run(argv, capture_output=True, text=True, timeout=120)
         assert done.returncode == 2 and done.stderr.count("\n") == 1 and "expert" in done.stderr

@@ -34,7 +34,7 @@ class CollectArgs:
     workers: int = option(2, "processes, one task per job (default 2)")
     tasks: str | None = option(None, "comma-separated task subset (default: the suite's training tasks)")
     expert: str = option("", "demonstrator: the suite's own by default (Meta-World scripted, locomotion MPPI); "
-                             "ant-dir also takes 'ppo' (the shipped PPO expert) or a PPO expert file")
+                             "ant-dir and cheetah-vel also take 'ppo' (the shipped PPO expert) or a PPO expert file")
     no_progress: bool = option(False, "no progress bar", action="store_true")
 
 

@@ -3,8 +3,8 @@
 Experts import suites, never the reverse: a suite names its default expert (`Suite.expert_name`,
 data), and `make_expert(suite, task, kind)` builds it: Meta-World's scripted policies (with their
 repairs, experts/metaworld.py), the MPPI planner (experts/mppi.py), optionally steered by a policy
-prior (policy-guided collection), or for yaw-symmetric suites a heading-frame PPO expert file
-(experts/ppo.py).
+prior (policy-guided collection), or for Ant-Dir and Cheetah-Vel a goal-conditioned PPO expert
+file (experts/ppo.py).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import numpy as np
 from tenet.errors import TenetError
 from tenet.experts.metaworld import scripted_expert
 from tenet.experts.mppi import MPPIExpert
-from tenet.experts.ppo import HeadingPolicy, PPOExpert, load_expert, resolve_ppo_expert
+from tenet.experts.ppo import HeadingPolicy, PPOExpert, check_expert_fits, load_expert, resolve_ppo_expert, suite_frame
 from tenet.suites.base import Suite
 
 
@@ -28,20 +28,25 @@ class Expert(Protocol):
 
 def _ppo_policy(suite: Suite, kind: str) -> HeadingPolicy | None:
     """None for the suite's default expert ("" or its `expert_name`); else the PPO expert file's
-    policy ("ppo" = the shipped one), which only yaw-symmetric suites take."""
+    policy ("ppo" = the shipped one), which only the suites of `suite_frame` take."""
     if kind in ("", suite.expert_name):
         return None
     if suite.expert_name != "mppi":
         raise TenetError(f"suite {suite.name} has only the {suite.expert_name} expert (got --expert {kind!r})")
-    if not suite.yaw_symmetric:
+    try:
+        suite_frame(suite)
+    except TenetError:
         raise TenetError(f"suite {suite.name} has only the {suite.expert_name} expert (the PPO expert "
-                         f"serves heading tasks: ant-dir; got --expert {kind!r})")
-    return load_expert(resolve_ppo_expert(suite.name, kind))
+                         f"serves ant-dir and cheetah-vel; got --expert {kind!r})") from None
+    path = resolve_ppo_expert(suite.name, kind)
+    policy = load_expert(path)
+    check_expert_fits(suite, policy, str(path))
+    return policy
 
 
 def expert_tag(suite: Suite, kind: str) -> str:
     """The dataset-name tag of a chosen expert: "" for the suite's default one; for "ppo" or a PPO
-    expert file (yaw-symmetric suites only) "ppo" + the first 10 hex digits of the file's sha256, so
+    expert file (Ant-Dir, Cheetah-Vel) "ppo" + the first 10 hex digits of the file's sha256, so
     a retrained expert never reuses cached data.  A TenetError for an expert the suite lacks."""
     policy = _ppo_policy(suite, kind)
     return "" if policy is None else "ppo" + policy.sha256[:10]
@@ -51,7 +56,7 @@ def make_expert(suite: Suite, task: str, kind: str = "", prior: Callable[[np.nda
                 prior_iterations: int = 1) -> Expert:
     """The expert for one task of `suite`.
 
-    kind: "" for the suite's default; "ppo" or a PPO expert file for yaw-symmetric suites.
+    kind: "" for the suite's default; "ppo" or a PPO expert file for Ant-Dir and Cheetah-Vel.
     prior (obs -> action, locomotion only) makes the MPPI expert policy-guided, with
     `prior_iterations` planner iterations per step."""
     suite.check_task(task)

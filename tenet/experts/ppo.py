@@ -1,11 +1,14 @@
-"""PPO expert for Ant-Dir at collection time: one heading-frame policy serves every direction.
+"""PPO experts at collection time: one goal-conditioned policy serves every task of a suite.
 
 Why: TeNet clones whatever expert it is given, and the MPPI planner's actions are a noisy
 function of the state (they carry the planner's random draws), so cloned MPPI policies stand
 rather than walk (docs/notes).  A policy trained by RL is a smooth function of the state, which is
-what behaviour cloning needs.  The ant's dynamics and reward are invariant under a rotation about
-the vertical (tenet/suites/locomotion/symmetry.py): the expert for heading theta is the heading-0
-expert applied to the observation rotated by -theta, so `PPOExpert(theta)` serves any direction.
+what behaviour cloning needs.  How the goal reaches the actor is the file's `frame`:
+- "heading" (Ant-Dir): the ant's dynamics and reward are invariant under a rotation about the
+  vertical (tenet/suites/locomotion/symmetry.py), so the expert for heading theta is the heading-0
+  expert applied to the observation rotated by -theta;
+- "goal-input" (Cheetah-Vel): the goal (the target speed, in the suite's units) is one more input
+  after the observation.
 The trainer is experts/ppo_train.py (torch); this module is numpy only, so collection workers
 never import torch.
 
@@ -13,6 +16,7 @@ The expert file is safetensors (the actor's weights, the observation mean and va
 JSON config in its metadata; loading never unpickles.
 
     python -m tenet.cli.ppo --suite ant-dir --steps 1000000 --seed 2 --out ant-dir-expert.safetensors
+    python -m tenet.cli.ppo --suite cheetah-vel --steps 1000000 --out cheetah-vel-expert.safetensors
     python -m tenet.cli.ppo --evaluate ppo      # the shipped expert, noise-free, per split
 """
 
@@ -38,17 +42,52 @@ FORMAT = "tenet-ppo-expert"
 FORMAT_VERSION = 1
 _META_KEY = "tenet_ppo_config"
 OBS_CLIP = 10.0  # normalised observations are clipped to +-10 (CleanRL's NormalizeObservation wrapper)
+FRAMES = ("heading", "goal-input")
+"""how the goal reaches the actor; files written before goal-input existed are "heading" files"""
 
 
 def normalise(obs: np.ndarray, mean: np.ndarray, var: np.ndarray) -> np.ndarray:
     return np.clip((obs - mean) / np.sqrt(var + 1e-8), -OBS_CLIP, OBS_CLIP)
 
 
+def frame_input_dim(frame: str, obs_dim: int) -> int:
+    return obs_dim + (frame == "goal-input")
+
+
+def suite_frame(suite: Any) -> str:
+    """The frame a suite's PPO expert uses; a TenetError for suites PPO does not serve."""
+    if suite.yaw_symmetric:
+        return "heading"
+    if suite.expert_name == "mppi" and getattr(suite, "goal_quantity", None) is not None:
+        return "goal-input"
+    raise TenetError(f"the PPO expert serves locomotion suites whose goal is a heading or a number "
+                     f"(ant-dir, cheetah-vel), not {suite.name}")
+
+
+def check_expert_fits(suite: Any, policy: "HeadingPolicy", where: str) -> None:
+    """Refuse an expert file made for another suite or frame before any episode runs."""
+    made_for = policy.config.get("suite")
+    if made_for is not None and made_for != suite.name:
+        raise TenetError(f"{where} is a PPO expert for {made_for}, not {suite.name}")
+    frame = suite_frame(suite)
+    if policy.frame != frame or policy.weights[0].shape[1] != frame_input_dim(frame, suite.obs_dim):
+        raise TenetError(f"{where} takes {policy.weights[0].shape[1]} inputs ({policy.frame} frame); "
+                         f"{suite.name} needs {frame_input_dim(frame, suite.obs_dim)} ({frame} frame)")
+
+
+def goal_frame(frame: str, obs: np.ndarray, goal: np.ndarray | float) -> np.ndarray:
+    """Observations (N, d) and their goals (scalar or (N,); heading frame: radians) -> actor input."""
+    if frame == "heading":
+        return rotate_ant_observations(obs, -np.asarray(goal, np.float64))
+    column = np.broadcast_to(np.asarray(goal, np.float64), obs.shape[:1])[:, None]
+    return np.concatenate([np.asarray(obs, np.float64), column], axis=1)
+
+
 # -- the expert at collection time (numpy) -----------------------------------------------------------
 
 @dataclass(frozen=True)
 class HeadingPolicy:
-    """The trained actor: heading-frame observation -> mean action (tanh MLP), numpy only."""
+    """The trained actor: goal-frame input (`goal_frame`) -> mean action (tanh MLP), numpy only."""
 
     weights: tuple[np.ndarray, ...]  # W0 (h, obs), b0, W1 (h, h), b1, W2 (act, h), b2
     obs_mean: np.ndarray
@@ -63,17 +102,21 @@ class HeadingPolicy:
         x = np.tanh(x @ w1.T + b1)
         return np.clip(x @ w2.T + b2, -1.0, 1.0)
 
+    @property
+    def frame(self) -> str:
+        return self.config.get("frame", "heading")
+
 
 class PPOExpert:
-    """Expert for one heading: rotates the observation into the heading frame, then acts."""
+    """Expert for one goal (the suite's units: degrees for a heading, m/s for a speed)."""
 
-    def __init__(self, policy: HeadingPolicy, heading_deg: float):
+    def __init__(self, policy: HeadingPolicy, goal: float):
         self.policy = policy
-        self.heading = math.radians(float(heading_deg))
+        self.goal = math.radians(float(goal)) if policy.frame == "heading" else float(goal)
 
     def act(self, obs: np.ndarray, env: Any = None) -> np.ndarray:
-        frame = rotate_ant_observations(np.asarray(obs, np.float64)[None], -self.heading)
-        return self.policy(frame)[0].astype(np.float32)
+        x = goal_frame(self.policy.frame, np.asarray(obs, np.float64)[None], self.goal)
+        return self.policy(x)[0].astype(np.float32)
 
 
 _LAYERS = ("w0", "b0", "w1", "b1", "w2", "b2")
@@ -114,6 +157,8 @@ def load_expert(path: str | Path) -> HeadingPolicy:
     chained = w0.shape[0] == len(b0) == w1.shape[1] and w1.shape[0] == len(b1) == w2.shape[1] and w2.shape[0] == len(b2)
     if not (chained and tensors["obs_mean"].shape == tensors["obs_var"].shape == (obs_dim,)):
         raise TenetError(f"{path}: inconsistent layer shapes")
+    if config.get("frame", "heading") not in FRAMES:
+        raise TenetError(f"{path}: unknown frame {config.get('frame')!r} (known: {', '.join(FRAMES)})")
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
     return HeadingPolicy(w, tensors["obs_mean"], tensors["obs_var"], config, digest)
 

@@ -1,7 +1,9 @@
-"""PPO for Ant-Dir's heading-frame expert (the policy experts/ppo.py serves at collection time).
+"""PPO for the goal-conditioned locomotion experts (the policies experts/ppo.py serves at collection time).
 
-PPO trains one policy on "walk along +x of the heading frame" with a random heading per episode
-(which is a random initial yaw in that frame).  As in CleanRL's `ppo_continuous_action`
+PPO trains one policy for every goal of a suite with a random goal per episode.  Ant-Dir (heading
+frame): "walk along +x of the heading frame" with a random heading (which is a random initial yaw
+in that frame).  Cheetah-Vel (goal input): the target speed, uniform over the range of the
+suite's targets, is an input beside the observation.  As in CleanRL's `ppo_continuous_action`
 (orthogonal init, tanh 64-64 actor and critic, state-independent log-std, GAE, clipped objective,
 running observation and return normalisation, linear lr decay); one difference: a 200-step
 truncation bootstraps from the critic's value of the final state instead of counting as a
@@ -20,8 +22,7 @@ import torch
 from tqdm import tqdm
 
 from tenet.evaluate import run_episodes
-from tenet.experts.ppo import HeadingPolicy, PPOExpert, normalise
-from tenet.suites.locomotion.symmetry import check_yaw_symmetric, rotate_ant_observations
+from tenet.experts.ppo import HeadingPolicy, PPOExpert, frame_input_dim, goal_frame, normalise, suite_frame
 
 
 @dataclass
@@ -63,25 +64,33 @@ class RunningMeanStd:
 
 # -- training ----------------------------------------------------------------------------------------
 
-class HeadingFrameEnvs:
-    """`n` Ant-Dir envs stepped in lock-step, each with a random heading per episode; observations
-    come rotated into the heading frame, so the task is always "walk along +x"."""
+class GoalFrameEnvs:
+    """`n` envs of a suite stepped in lock-step, each with a random goal per episode; observations
+    come in the goal frame (`goal_frame`): Ant-Dir's rotated so the task is always "walk along +x",
+    Cheetah-Vel's with the target speed appended."""
 
     def __init__(self, suite, n: int, rng: np.random.Generator, max_steps: int):
         self.envs = [suite.env_class() for _ in range(n)]
         self.rng = rng
         self.max_steps = max_steps
-        self.heading = np.zeros(n)
+        self.frame = suite_frame(suite)
+        goals = [suite.goal(t) for t in suite.task_names]
+        self.goal_range = (min(goals), max(goals))
+        self.goal = np.zeros(n)  # heading frame: radians; goal input: the suite's units
         self.t = np.zeros(n, np.int64)
         self.episode_return = np.zeros(n)
         self.finished: list[float] = []  # returns of finished episodes, in order
 
     def _frame(self, obs: np.ndarray) -> np.ndarray:
-        return rotate_ant_observations(obs, -self.heading)
+        return goal_frame(self.frame, obs, self.goal)
 
     def _reset(self, i: int) -> np.ndarray:
-        self.heading[i] = self.rng.uniform(0.0, 2.0 * math.pi)
-        self.envs[i].set_goal(math.degrees(self.heading[i]))
+        if self.frame == "heading":
+            self.goal[i] = self.rng.uniform(0.0, 2.0 * math.pi)
+            self.envs[i].set_goal(math.degrees(self.goal[i]))
+        else:
+            self.goal[i] = self.rng.uniform(*self.goal_range)
+            self.envs[i].set_goal(self.goal[i])
         obs, _ = self.envs[i].reset(seed=int(self.rng.integers(1 << 31)))
         self.t[i] = 0
         self.episode_return[i] = 0.0
@@ -92,7 +101,7 @@ class HeadingFrameEnvs:
 
     def step(self, actions: np.ndarray):
         """-> next obs (reset where an episode ended), reward, terminated, truncated, and the final
-        obs of truncated episodes (heading frame; rows of others are unused)."""
+        obs of truncated episodes (goal frame; rows of others are unused)."""
         n = len(self.envs)
         raw = np.zeros((n, self.envs[0].obs_dim))
         reward, term, trunc = np.zeros(n), np.zeros(n, bool), np.zeros(n, bool)
@@ -104,7 +113,7 @@ class HeadingFrameEnvs:
             trunc[i] = not term[i] and self.t[i] >= self.max_steps
             if term[i] or trunc[i]:
                 ended.append(i)
-        final = self._frame(raw)  # before the resets replace the rows; heading still the old one
+        final = self._frame(raw)  # before the resets replace the rows; goal still the old one
         for i in ended:
             self.finished.append(float(self.episode_return[i]))
             raw[i] = self._reset(i)
@@ -122,11 +131,10 @@ def _layer(n_in: int, n_out: int, std: float):
 
 def train_ppo(suite, config: PPOConfig, progress: bool = True, log=print) -> tuple[list[np.ndarray], RunningMeanStd, dict]:
     """Run PPO; -> actor weights (numpy, `_LAYERS` order), the observation statistics, a summary."""
-    check_yaw_symmetric(suite)
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     c, nn = config, torch.nn
-    obs_dim, act_dim = suite.obs_dim, suite.act_dim
+    obs_dim, act_dim = frame_input_dim(suite_frame(suite), suite.obs_dim), suite.act_dim
     root2 = math.sqrt(2.0)
     actor = nn.Sequential(_layer(obs_dim, c.hidden, root2), nn.Tanh(), _layer(c.hidden, c.hidden, root2),
                           nn.Tanh(), _layer(c.hidden, act_dim, 0.01))
@@ -135,7 +143,7 @@ def train_ppo(suite, config: PPOConfig, progress: bool = True, log=print) -> tup
     log_std = nn.Parameter(torch.zeros(act_dim))
     params = [*actor.parameters(), *critic.parameters(), log_std]
     opt = torch.optim.Adam(params, lr=c.lr, eps=1e-5)
-    envs = HeadingFrameEnvs(suite, c.envs, rng, suite.max_steps)
+    envs = GoalFrameEnvs(suite, c.envs, rng, suite.max_steps)
     obs_rms, ret_rms = RunningMeanStd((obs_dim,)), RunningMeanStd((1,))
     discounted = np.zeros(c.envs)
     obs = envs.reset()
@@ -217,12 +225,13 @@ def train_ppo(suite, config: PPOConfig, progress: bool = True, log=print) -> tup
     return weights, obs_rms, summary
 
 
-def evaluate_heading_policy(suite, policy: HeadingPolicy, tasks: list[str], episodes: int = 1) -> dict[str, float]:
-    """Mean return per task of the deterministic expert on the suite's own envs (train variations
-    0.., through tenet-eval's episode loop)."""
+def evaluate_expert_policy(suite, policy: HeadingPolicy, tasks: list[str], episodes: int = 1) -> dict[str, dict]:
+    """The suite's summary per task (mean return; Cheetah-Vel's velocity error, Ant-Dir's heading)
+    of the deterministic expert on the suite's own envs (train variations 0.., through tenet-eval's
+    episode loop)."""
     out = {}
     for task in tasks:
         act = PPOExpert(policy, suite.goal(task)).act
-        results = run_episodes(suite, task, [act] * episodes, split="train")
-        out[task] = float(np.mean([r["return"] for r in results]))
+        results = run_episodes(suite, task, [act] * episodes, split="train", **suite.rollout_options())
+        out[task] = suite.summarize(results, task, suite.instructed(task))
     return out
