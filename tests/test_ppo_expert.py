@@ -200,3 +200,24 @@ def test_shipped_expert_walks_where_it_is_told():
         assert progress > 5.0, f"at {task} it moved only {progress:.2f} m along the heading in 10 s"
         returns.append(total)
     assert np.mean(returns) > 400.0, returns
+
+
+def test_shipped_cheetah_expert_runs_at_the_speed_it_is_told():
+    """Three training speeds, one real episode each: the mean forward speed over the last 20
+    steps (tenet-eval's measure) is within 0.15 m/s of the target (measured 0.080 mean over
+    the 35 training targets, the worst near 3 m/s)."""
+    path = shipped_expert_path("cheetah-vel")
+    if not path.is_file():
+        pytest.skip("the shipped Cheetah-Vel PPO expert is not in this install")
+    suite = get_suite("cheetah-vel")
+    policy = load_expert(path)
+    for task in ("vel-0.3", "vel-1.5", "vel-2.475"):
+        expert = PPOExpert(policy, suite.goal(task))
+        env = suite.make_env(task, "test", 0)
+        obs, _ = env.reset()
+        speeds, done = [], False
+        while not done:
+            obs, _, term, trunc, info = env.step(expert.act(obs))
+            speeds.append(info["x_velocity"])
+            done = term or trunc
+        assert len(speeds) == 200 and abs(np.mean(speeds[-20:]) - suite.goal(task)) < 0.15, (task, np.mean(speeds[-20:]))
