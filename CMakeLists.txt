@@ -55,6 +55,9 @@ add_test(NAME kernels_f32_O2_O3_bit_identical
 #   host_*        the blocked host loop of 64-bit hosts without AVX-512 VNNI (TENET_S8_NO_SIMD), as
 #                 compilers auto-vectorise it (TENET_S8_FORCE_HOST): -march=native, haswell (AVX2)
 #                 and x86-64 (SSE2) when the compiler accepts the flag
+#   avx2_O2/O3    the AVX2 intrinsics (vpmaddubsw + vpmaddwd) of x86 hosts without AVX-512:
+#                 -mavx2 -mfma -mno-avx512f, where the compiler accepts it and this CPU has AVX2
+#   avxvnni       the same loop on AVX-VNNI's 256-bit vpdpbusd (-mavxvnni), where this CPU has it
 include(CheckCCompilerFlag)
 set(_s8_variants O2 O3 native dsp_emulated host_native)
 foreach(_arch haswell x86-64)
@@ -66,6 +69,22 @@ foreach(_arch haswell x86-64)
   endif()
 endforeach()
 set(_s8_march_host_native native)
+# x86 SIMD variants run only where this CPU has the instructions (Linux: /proc/cpuinfo flags).
+set(_cpu_flags "")
+if(EXISTS /proc/cpuinfo)
+  file(STRINGS /proc/cpuinfo _cpu_flags LIMIT_COUNT 1 REGEX "^flags")
+endif()
+check_c_compiler_flag("-mavx2 -mfma -mno-avx512f" TENET_CC_AVX2)
+if(TENET_CC_AVX2 AND _cpu_flags MATCHES " avx2( |$)")
+  list(APPEND _s8_variants avx2_O2 avx2_O3)
+  set(_s8_flags_avx2_O2 -O2 -mavx2 -mfma -mno-avx512f)
+  set(_s8_flags_avx2_O3 -O3 -mavx2 -mfma -mno-avx512f)
+  check_c_compiler_flag("-mavx2 -mfma -mavxvnni -mno-avx512f" TENET_CC_AVXVNNI)
+  if(TENET_CC_AVXVNNI AND _cpu_flags MATCHES " avx_vnni( |$)")
+    list(APPEND _s8_variants avxvnni)
+    set(_s8_flags_avxvnni -O3 -mavx2 -mfma -mavxvnni -mno-avx512f)
+  endif()
+endif()
 foreach(variant ${_s8_variants})
   add_executable(test_kernels_s8_${variant} ${RUNTIME_DIR}/tests/test_kernels_s8.c)
   target_include_directories(test_kernels_s8_${variant} PRIVATE ${RUNTIME_DIR})
@@ -79,6 +98,9 @@ foreach(variant ${_s8_variants})
     target_compile_options(test_kernels_s8_${variant} PRIVATE -O3 ${TENET_WARN} -ffp-contract=off -fno-fast-math
                            -march=${_s8_march_${variant}})
     target_compile_definitions(test_kernels_s8_${variant} PRIVATE TENET_S8_NO_SIMD TENET_S8_FORCE_HOST)
+  elseif(variant MATCHES "^avx")
+    target_compile_options(test_kernels_s8_${variant} PRIVATE ${_s8_flags_${variant}} ${TENET_WARN}
+                           -ffp-contract=off -fno-fast-math)
   elseif(variant STREQUAL "native")
     target_compile_options(test_kernels_s8_${variant} PRIVATE -O3 ${TENET_WARN} -ffp-contract=off -fno-fast-math
                            -march=native)
@@ -86,7 +108,13 @@ foreach(variant ${_s8_variants})
     target_compile_options(test_kernels_s8_${variant} PRIVATE -${variant} ${TENET_WARN} ${TENET_FP})
   endif()
   add_test(NAME kernels_s8_${variant} COMMAND test_kernels_s8_${variant})
-  set_tests_properties(kernels_s8_${variant} PROPERTIES PASS_REGULAR_EXPRESSION "TENET KERNEL TESTS PASSED")
+  set(_s8_pass "TENET KERNEL TESTS PASSED")
+  if(variant MATCHES "^avx2_")  # the path asked for, not a fallback
+    set(_s8_pass "TENET KERNEL TESTS PASSED~~~ \\(int8, path avx2\\)")
+  elseif(variant STREQUAL "avxvnni")
+    set(_s8_pass "TENET KERNEL TESTS PASSED~~~ \\(int8, path avx-vnni\\)")
+  endif()
+  set_tests_properties(kernels_s8_${variant} PROPERTIES PASS_REGULAR_EXPRESSION "${_s8_pass}")
 endforeach()
 foreach(other ${_s8_variants})
   if(other STREQUAL "O2")

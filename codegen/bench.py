@@ -3,8 +3,13 @@
 Batch 1, one core, median of many timed repeats after warm-up (DESIGN §3.4):
   C float32 in a C loop (runtime_c/harness/policy_bench.c), the same through cffi, PyTorch eager
   (1 thread), TorchScript, ONNX Runtime (1 intra/inter-op thread); closed-loop Hz with MuJoCo
-  stepping a Meta-World env (policy + simulation); and the C loop on both cores at once (two
-  independent processes). Prints a table and, with --json, writes every number.
+  stepping a Meta-World env (policy + simulation); and the C loop on two cores at once (two
+  independent processes, each pinned to its own allowed core by os.sched_setaffinity; where only
+  one core is allowed, e.g. under `taskset -c 0`, both share it and the table says so). Each C
+  row names the kernel path its build took (host.kernel_path); on x86 with AVX-512 the AVX2
+  (-mavx2 -mfma -mno-avx512f) and AVX-VNNI builds get rows of their own, so the paths of
+  AVX2-only hosts are measured here too. The table header and the JSON carry the CPU model and
+  its ISA flags. Prints a table and, with --json, writes every number.
 
 `hz` also times the int8 header (C loop and cffi), calibrated on the instructed task's expert
 states (or, where the checkpoint's suite cannot provide them, on the benchmark's own synthetic
@@ -116,13 +121,98 @@ def c_loop(bench_exe: Path, calls: int = 20000, repeats: int = 50) -> dict:
             "calls": calls, "repeats": repeats}
 
 
+def allowed_cores() -> list[int]:
+    """The cores this process may run on (taskset / cgroups), or [] where the OS does not say."""
+    getaffinity = getattr(os, "sched_getaffinity", None)
+    return sorted(getaffinity(0)) if getaffinity is not None else []
+
+
+def _spawn_on(cmd: list[str], core: int | None) -> subprocess.Popen:
+    """Start `cmd` with its affinity set to `core` from its first instruction: this thread pins
+    itself, forks (the child inherits the mask) and unpins (no preexec_fn, which is unsafe with
+    threads)."""
+    if core is None:
+        return subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    mine = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {core})
+    try:
+        return subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    finally:
+        os.sched_setaffinity(0, mine)
+
+
 def c_two_cores(bench_exe: Path, calls: int = 20000, repeats: int = 50) -> dict:
-    """Two independent control loops at once (the machine has 2 cores): per-loop and total Hz."""
-    procs = [subprocess.Popen([str(bench_exe), str(calls), str(repeats)], stdout=subprocess.PIPE, text=True)
-             for _ in range(2)]
+    """Two independent control loops at once, each pinned to its own allowed core: per-loop and
+    total Hz. With one allowed core both loops run on it (and `note` says the total is one
+    core's); without sched_setaffinity (not Linux) they are not pinned."""
+    allowed = allowed_cores()
+    pin = hasattr(os, "sched_setaffinity") and len(allowed) >= 1
+    cores: list[int | None] = ([allowed[0], allowed[1]] if len(allowed) >= 2 else [allowed[0]] * 2) if pin else [None] * 2
+    procs = [_spawn_on([str(bench_exe), str(calls), str(repeats)], core) for core in cores]
     outs = [json.loads(p.communicate()[0]) for p in procs]
     us = [o["us_per_call_median"] for o in outs]
-    return {"us_per_call_each": us, "hz_each": [1e6 / u for u in us], "hz_total": sum(1e6 / u for u in us)}
+    total = sum(1e6 / u for u in us)
+    if pin and len(allowed) >= 2:
+        note = f"pinned to cores {cores[0]} and {cores[1]}: total of both cores"
+    elif pin:
+        # The loops time-share the core in slices longer than one timed window, so each median is
+        # an unshared stretch: the core's total is one loop's rate, not the sum.
+        note = f"only core {cores[0]} allowed: both loops share it, total of that one core"
+        total = 1e6 / statistics.mean(us)
+    else:
+        note = "not pinned (no sched_setaffinity here): total of both loops"
+    return {"us_per_call_each": us, "hz_each": [1e6 / u for u in us], "hz_total": total,
+            "cores": cores, "allowed_cores": allowed, "pinned": pin, "distinct_cores": pin and len(allowed) >= 2,
+            "note": note}
+
+
+# ISA extensions worth naming next to a speed figure (Linux /proc/cpuinfo spellings: x86 "flags",
+# AArch64 "Features"), in this order.
+ISA_FLAGS = ("sse2", "avx", "avx2", "fma", "avx512f", "avx512bw", "avx512vl", "avx512_vnni", "avx_vnni",
+             "avx512_bf16", "amx_int8", "asimd", "asimddp", "i8mm", "sve", "sve2")
+
+# Extra x86 builds timed next to -march=native where this CPU can run them and the kernel path
+# differs: what an AVX2-only host (Zen 1-3, Haswell..Comet Lake) and an AVX-VNNI one would run.
+ALT_BUILDS = (
+    ("AVX2 build", ("-std=c99", "-O3", "-mavx2", "-mfma", "-mno-avx512f", "-ffp-contract=off", "-fno-fast-math"),
+     "avx2"),
+    ("AVX-VNNI build", ("-std=c99", "-O3", "-mavx2", "-mfma", "-mavxvnni", "-mno-avx512f", "-ffp-contract=off",
+                        "-fno-fast-math"), "avx_vnni"),
+)
+
+
+def isa_flags() -> list[str]:
+    """This CPU's ISA extensions among ISA_FLAGS (empty where /proc/cpuinfo is not readable)."""
+    have: set[str] = set()
+    try:
+        for line in Path("/proc/cpuinfo").read_text(errors="replace").splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() in ("flags", "Features"):
+                have = set(value.split())
+                break
+    except OSError:
+        pass
+    return [f for f in ISA_FLAGS if f in have]
+
+
+def _alt_builds(header: Path, header8: Path, native_f32: str, native_s8: str) -> list[tuple[str, Path, str]]:
+    """(row name, bench executable, kernel path) of each ALT_BUILDS build this CPU runs whose path
+    is not the native one."""
+    if platform.machine() not in ("x86_64", "AMD64"):
+        return []
+    have = set(isa_flags())
+    out = []
+    for label, flags, need in ALT_BUILDS:
+        if need not in have:
+            continue
+        for precision, hdr, native in (("float32", header, native_f32), ("int8", header8, native_s8)):
+            try:
+                path = host.kernel_path(hdr, flags)
+            except TenetError:  # this compiler lacks the flag
+                break
+            if path != native and not any(path == p and precision in n for n, _, p in out):
+                out.append((f"C {precision}, {label}", host.build(hdr, "bench", flags), path))
+    return out
 
 
 def closed_loop(policy_fn: Callable[[np.ndarray], np.ndarray], env, steps: int, act_dim: int) -> dict:
@@ -170,19 +260,23 @@ def hz(args: HzOptions) -> dict:
                            encoding="utf-8")
         bench8_exe = host.build(header8, "bench")
         cpol8 = host.load_header(header8)
+        path_f32, path_s8 = host.kernel_path(header), host.kernel_path(header8)
+        alt = _alt_builds(header, header8, path_f32, path_s8)
 
     rows: dict[str, dict] = {}
     # short windows (~5 ms) and many of them: the median shrugs off the odd preemption
     c_calls = max(args.calls, 1000)
     c_rep = min(max(args.repeats * 30, 50), 1000)
-    rows["C float32, C loop"] = c_loop(bench_exe, c_calls, c_rep)
+    rows["C float32, C loop"] = dict(c_loop(bench_exe, c_calls, c_rep), path=path_f32)
 
     state = {"k": 0}
     obs_rows = [np.ascontiguousarray(o) for o in obs_table]
     rotate = itertools.cycle(obs_rows)  # the cheapest way to vary the input: what is timed is the call
     rows["C float32, cffi"] = median_us(lambda: cpol(next(rotate)), args.calls, args.repeats)
-    rows["C int8, C loop"] = c_loop(bench8_exe, c_calls, c_rep)
+    rows["C int8, C loop"] = dict(c_loop(bench8_exe, c_calls, c_rep), path=path_s8)
     rows["C int8, cffi"] = median_us(lambda: cpol8(next(rotate)), args.calls, args.repeats)
+    for name, exe, path in alt:
+        rows[name] = dict(c_loop(exe, c_calls, c_rep), path=path)
 
     tp = policy.torch_policy().eval()
     obs_t = [torch.from_numpy(o[None].copy()) for o in obs_table]
@@ -225,8 +319,10 @@ def hz(args: HzOptions) -> dict:
             "architecture": spec.describe(), "param_count": spec.param_count,
             "weight_bytes": 4 * spec.param_count, "nearest_task": policy.nearest.task,
         },
-        "machine": {"cpu": _cpu_name(), "python": platform.python_version(), "torch": torch.__version__,
-                    "compiler_flags": " ".join(host.HOST_FLAGS), "cores": os.cpu_count()},
+        "machine": {"cpu": _cpu_name(), "isa_flags": isa_flags(), "arch": platform.machine(),
+                    "python": platform.python_version(), "torch": torch.__version__,
+                    "compiler_flags": " ".join(host.HOST_FLAGS), "cores": os.cpu_count(),
+                    "allowed_cores": allowed_cores()},
         "rows": rows,
         "two_cores": c_two_cores(bench_exe, c_calls, c_rep),
         "int8": _int8_summary(policy, q, cpol, cpol8, calibration_note, obs_table),
@@ -287,18 +383,22 @@ def format_table(result: dict) -> str:
         f"policy: {p['architecture']}, {p['param_count']:,} parameters, {p['weight_bytes']:,} weight bytes (float32)",
         f"sentence: {p['sentence']!r}  (nearest training task {printable(p['nearest_task'])})",
         f"machine: {result['machine']['cpu']}, batch 1, one core, median of repeats",
+        f"ISA: {' '.join(result['machine'].get('isa_flags') or ['(unknown)'])}; "
+        f"C built with {result['machine']['compiler_flags']} unless the row says otherwise",
         "",
-        f"{'backend':<28}{'us/call':>10}{'Hz':>12}{'x eager':>9}",
+        f"{'backend':<32}{'us/call':>10}{'Hz':>12}{'x eager':>9}  kernel path",
     ]
     for name, r in result["rows"].items():
-        lines.append(f"{name:<28}{r['us_per_call']:>10.2f}{r['hz']:>12,.0f}{r['x_eager']:>9.1f}")
+        lines.append(f"{name:<32}{r['us_per_call']:>10.2f}{r['hz']:>12,.0f}{r['x_eager']:>9.1f}  {r.get('path', '')}"
+                     .rstrip())
     if "int8" in result:
         i8 = result["int8"]
         lines.append(f"int8: {i8['weight_bytes']:,} weight bytes; max |action int8 - float32| "
                      f"{i8['max_abs_delta_action']:.4f} (mean {i8['mean_abs_delta_action']:.5f}) on {i8['compared_on']}")
     two = result["two_cores"]
-    lines.append(f"{'C float32, 2 loops at once':<28}{'/'.join(f'{u:.2f}' for u in two['us_per_call_each']):>10}"
-                 f"{two['hz_total']:>12,.0f}   (total of both cores)")
+    note = two.get("note", "total of both cores")
+    lines.append(f"{'C float32, 2 loops at once':<32}{'/'.join(f'{u:.2f}' for u in two['us_per_call_each']):>10}"
+                 f"{two['hz_total']:>12,.0f}   ({note})")
     if "closed_loop" in result:
         cl = result["closed_loop"]
         lines.append("")

@@ -33,7 +33,7 @@ from tenet.suites import suite_class
 if TYPE_CHECKING:  # for annotations only: instantiate imports torch, rendering needs numpy alone
     from tenet.codegen.instantiate import ConcretePolicy
 
-GENERATOR_VERSION = "2"  # bump when the emitted C changes for the same inputs
+GENERATOR_VERSION = "3"  # bump when the emitted C changes for the same inputs
 DEFAULT_NAME = "tenet_policy"
 ALIGN = 64  # bytes: a cache line, and enough for AVX-512 loads
 VALUES_PER_LINE = 8

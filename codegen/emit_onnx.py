@@ -4,6 +4,13 @@ Built with onnx.helper directly (no torch.onnx / onnxscript): input `obs` (batch
 float32, output `act` (batch, act_dim). The graph contains the whole deployed function:
 non-finite entries -> training mean, (x - mean) / std, MatMul + Add (+ Relu) per layer,
 NaN -> 0 and Clip to [-1, 1]. Deterministic: same policy -> same bytes.
+
+The two guards use only comparisons and Where, which every runtime and converter has: IsNaN and
+IsInf are missing from embedded and code-generating runtimes (onnx2c stops at IsNaN and has no
+IsInf). "finite" is |x| <= FLT_MAX (false for NaN, which compares false with everything, and for
++-inf), and "not NaN" is x == x. FLT_MAX rather than an inf constant: a generator that prints
+its constants as C literals writes a finite one correctly. ONNX Runtime gives the same bits as
+the IsNaN/IsInf graph this module wrote before (tests/test_onnx.py).
 """
 
 from __future__ import annotations
@@ -30,12 +37,12 @@ def build_model(policy: ConcretePolicy, command: str = ""):
         numpy_helper.from_array(np.array(-1.0, np.float32), "act_min"),
         numpy_helper.from_array(np.array(1.0, np.float32), "act_max"),
         numpy_helper.from_array(np.array(0.0, np.float32), "zero"),
+        numpy_helper.from_array(np.array(np.finfo(np.float32).max, np.float32), "finite_max"),
     ]
     nodes = [
-        helper.make_node("IsNaN", ["obs"], ["obs_nan"]),
-        helper.make_node("IsInf", ["obs"], ["obs_inf"]),
-        helper.make_node("Or", ["obs_nan", "obs_inf"], ["obs_bad"]),
-        helper.make_node("Where", ["obs_bad", "obs_mean", "obs"], ["obs_clean"]),
+        helper.make_node("Abs", ["obs"], ["obs_abs"]),
+        helper.make_node("LessOrEqual", ["obs_abs", "finite_max"], ["obs_finite"]),  # NaN, +-inf: false
+        helper.make_node("Where", ["obs_finite", "obs", "obs_mean"], ["obs_clean"]),
         helper.make_node("Sub", ["obs_clean", "obs_mean"], ["obs_centred"]),
         helper.make_node("Div", ["obs_centred", "obs_std"], ["h_in"]),
     ]
@@ -51,8 +58,8 @@ def build_model(policy: ConcretePolicy, command: str = ""):
             nodes.append(helper.make_node("Relu", [h], [f"h{k}"]))
             h = f"h{k}"
     nodes += [
-        helper.make_node("IsNaN", [h], ["y_nan"]),
-        helper.make_node("Where", ["y_nan", "zero", h], ["y_clean"]),
+        helper.make_node("Equal", [h, h], ["y_not_nan"]),  # NaN != NaN
+        helper.make_node("Where", ["y_not_nan", h, "zero"], ["y_clean"]),
         helper.make_node("Clip", ["y_clean", "act_min", "act_max"], ["act"]),
     ]
     graph = helper.make_graph(

@@ -130,6 +130,36 @@ def cpu_identity() -> str:
     return "; ".join(f"{k}={v}" for k, v in sorted(seen.items()))
 
 
+# The int8 kernel paths of runtime_c/tenet_s8.h: (macro suffix, value) -> name, first match wins.
+_S8_PATHS = ((("DSP", "1"), "dsp (SXTB16/SMLAD)"), (("DSP", "2"), "dsp-emulated"), (("AVX512", "1"), "avx512-vnni"),
+             (("AVX2", "2"), "avx-vnni"), (("AVX2", "1"), "avx2"), (("NEON", "2"), "neon-dotprod"),
+             (("NEON", "1"), "neon"), (("HOST", "1"), "host loop"))
+
+
+def kernel_path(header: str | Path, flags: tuple[str, ...] = HOST_FLAGS) -> str:
+    """Which build-time kernel path `header` takes under `flags` (the compiler's preprocessor
+    decides, as it will when compiling): e.g. "avx2", "neon-dotprod", "simd 16 floats", "portable".
+    Benchmarks print it so that a number always says what code produced it."""
+    text = Path(header).read_text(encoding="utf-8")
+    prefix = header_prefix(text).upper()
+    with tempfile.TemporaryDirectory() as tmp:
+        src = Path(tmp) / "which.c"
+        src.write_text(f'#include "{Path(header).resolve()}"\n')
+        proc = subprocess.run([compiler(), *flags, "-dM", "-E", str(src)], capture_output=True, text=True)
+    if proc.returncode != 0:
+        first = (proc.stderr.strip().splitlines() or ["?"])[0]
+        raise TenetError(f"{compiler()} cannot preprocess {Path(header).name} with {' '.join(flags)}: {first}")
+    macros = dict(line.split(None, 2)[1:3] for line in proc.stdout.splitlines()
+                  if line.startswith(f"#define {prefix}_P_") and len(line.split(None, 2)) == 3)
+    if f"{prefix}_P_F32_VW" in macros:
+        vw = macros[f"{prefix}_P_F32_VW"].split()[0]
+        return "portable" if vw == "0" else f"simd {vw} floats"
+    for (suffix, value), name in _S8_PATHS:
+        if macros.get(f"{prefix}_P_S8_{suffix}", "0").split()[0] == value:
+            return name
+    return "portable"
+
+
 def _cache_root() -> Path:
     root = cache_dir() / "cpolicy"
     root.mkdir(parents=True, exist_ok=True)

@@ -35,8 +35,9 @@
  *   weights of output 0, then of output 1, ...:
  *       W[o][i] = w[4 * n_out * g + 4 * o + j],   i = 4 g + j.
  *   So one group of 16 consecutive outputs is one vector of 64 bytes for x86 vpdpbusd (16
- *   outputs x 4 inputs per instruction), and one output's weights are 32-bit words 4 * n_out
- *   bytes apart (the SMLAD loop reads one word per four inputs).
+ *   outputs x 4 inputs per instruction; 8 outputs per 32 bytes for AVX2, 4 per 16 bytes for
+ *   NEON), and one output's weights are 32-bit words 4 * n_out bytes apart (the SMLAD loop
+ *   reads one word per four inputs).
  *
  * BUILD-TIME PATHS (one signature, chosen by the preprocessor, bit-identical results)
  *   __ARM_FEATURE_DSP (Cortex-M4/M7/M33 with DSP), gcc/clang, little-endian: SXTB16 + SMLAD
@@ -52,9 +53,24 @@
  *       the unsigned one as w + 128 (w ^ 0x80), and 128 * sum_i x[i] is subtracted.
  *       Requantisation, input quantisation and dequantisation run 16 lanes at a time; stack:
  *       512 bytes of sums. TENET_S8_NO_SIMD avoids this path;
- *   64-bit hosts without the above built with AVX2 (x86, e.g. -march=haswell) or for AArch64
- *       (NEON: Raspberry Pi, Jetson, Apple), or anywhere with TENET_S8_FORCE_HOST (SSE2-only
- *       x86-64 builds measured no faster than the portable loop, so not by default): a C loop
+ *   x86-64 with AVX2 but not the above (gcc/clang, e.g. -march=native on Haswell..Alder Lake,
+ *       Zen 1-3; -mavx2 -mfma -mno-avx512f on any AVX2 CPU): <immintrin.h> intrinsics, 8
+ *       outputs x 4 inputs per 256-bit vector, eight vectors (64 outputs) at a time:
+ *       vpmaddubsw + vpmaddwd (32 multiply-accumulates per pair), or with __AVXVNNI__
+ *       (-mavxvnni: Alder Lake, Sapphire Rapids, Zen 5) one 256-bit vpdpbusd. The unsigned
+ *       operand is |x| and the signed one w * sign(x) (vpsignb; skipped when every x >= 0), so
+ *       vpmaddubsw's int16 pair sums never saturate. Requantisation, input quantisation and
+ *       dequantisation run 8 lanes at a time; partial vectors through vpmaskmovd (no access
+ *       past the arrays). Stack: 256 bytes of sums. TENET_S8_NO_SIMD avoids this path;
+ *   AArch64 with NEON, little-endian (gcc/clang: Raspberry Pi 3-5, Jetson, Apple, Graviton):
+ *       <arm_neon.h> intrinsics, 4 outputs x 4 inputs per 128-bit vector, blocks of 16 outputs:
+ *       sdot where __ARM_FEATURE_DOTPROD (-march=armv8.2-a+dotprod and later cores), else
+ *       smull + smlal (two groups' int8 x int8 products summed in int16, exact) + sadalp.
+ *       Requantisation per output, as in the portable loop. Stack: 64 bytes of sums.
+ *       TENET_S8_NO_SIMD avoids this path;
+ *   64-bit hosts without the above built with AVX2 or for AArch64 (i.e. with TENET_S8_NO_SIMD),
+ *       or anywhere with TENET_S8_FORCE_HOST (SSE2-only x86-64 builds measured no faster than
+ *       the portable loop, so not by default): a C loop
  *       written for auto-vectorisation (no intrinsics): blocks of 16 outputs, per group of four
  *       inputs one elementwise pass over the block's 64 contiguous weight bytes times the
  *       inputs repeated (int16 products, int32 per-byte sums). Stack: 384 bytes (256 of sums,
@@ -92,7 +108,30 @@
 #else
 #define TENET_S8_AVX512 0
 #endif
-#if !TENET_S8_DSP && !TENET_S8_AVX512 && !defined(TENET_S8_NO_HOST) && \
+#if !TENET_S8_DSP && !TENET_S8_AVX512 && !defined(TENET_S8_NO_SIMD) && (defined(__GNUC__) || defined(__clang__)) && \
+    defined(__AVX2__) && defined(__x86_64__) /* 64-bit: _mm_cvtsi128_si64 */
+#if defined(__AVXVNNI__)
+#define TENET_S8_AVX2 2 /* x86 AVX-VNNI: 256-bit vpdpbusd */
+#else
+#define TENET_S8_AVX2 1 /* x86 AVX2: vpmaddubsw + vpmaddwd */
+#endif
+#include <immintrin.h>
+#else
+#define TENET_S8_AVX2 0
+#endif
+#if !TENET_S8_DSP && !TENET_S8_AVX512 && !TENET_S8_AVX2 && !defined(TENET_S8_NO_SIMD) && \
+    (defined(__GNUC__) || defined(__clang__)) && defined(__aarch64__) && defined(__ARM_NEON) && \
+    defined(__BYTE_ORDER__) && (__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__)
+#if defined(__ARM_FEATURE_DOTPROD)
+#define TENET_S8_NEON 2 /* AArch64 NEON with the dot-product extension: sdot */
+#else
+#define TENET_S8_NEON 1 /* AArch64 NEON: smull + smlal + sadalp */
+#endif
+#include <arm_neon.h>
+#else
+#define TENET_S8_NEON 0
+#endif
+#if !TENET_S8_DSP && !TENET_S8_AVX512 && !TENET_S8_AVX2 && !TENET_S8_NEON && !defined(TENET_S8_NO_HOST) && \
     (defined(TENET_S8_FORCE_HOST) || \
      (defined(UINTPTR_MAX) && UINTPTR_MAX > 0xffffffffu && (defined(__AVX2__) || defined(__aarch64__))))
 #define TENET_S8_HOST 1 /* portable C blocked loop that compilers vectorise (64-bit hosts) */
@@ -110,6 +149,32 @@ static inline int tenet_s8_isfinite(float v)
     bits.f = v;
     return (bits.u & 0x7f800000u) != 0x7f800000u;
 }
+
+#if TENET_S8_AVX2
+/* All-ones in the first n (<= 8) 32-bit lanes: the masks of vpmaskmovd, which never touches the
+ * memory of masked-off lanes (no read past the weights of the last outputs). */
+static inline __m256i tenet_s8_v8_lanes(size_t n)
+{
+    return _mm256_cmpgt_epi32(_mm256_set1_epi32((int32_t)n), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+}
+
+/* The first nb (<= 8) 32-bit lanes of v, each in [-128, 127] or saturated to it, as bytes. */
+static inline void tenet_s8_v8_store_bytes(__m256i v, size_t nb, int8_t *TENET_S8_RESTRICT y)
+{
+    const __m256i b = _mm256_packs_epi16(_mm256_packs_epi32(v, v), _mm256_setzero_si256()); /* per 128-bit half */
+    const __m128i lo8 = _mm_unpacklo_epi32(_mm256_castsi256_si128(b), _mm256_extracti128_si256(b, 1));
+    uint64_t bits;
+    size_t k;
+    if (nb == 8u) {
+        _mm_storel_epi64((__m128i *)(void *)y, lo8);
+    } else { /* byte by byte from a register: a copy loop from memory would become a memcpy call */
+        bits = (uint64_t)_mm_cvtsi128_si64(lo8);
+        for (k = 0; k < nb; ++k) {
+            y[k] = (int8_t)(uint8_t)(bits >> (8u * k));
+        }
+    }
+}
+#endif
 
 /* Input quantisation (the scheme's "input" rule above): obs raw floats -> x int8 in
  * [-127, 127]. mul[k] > 0 and finite, mean[k] finite (the exporter checks both). */
@@ -138,6 +203,27 @@ static inline void tenet_quantize_input_s8(const float *TENET_S8_RESTRICT obs,
         r = _mm512_mask_add_epi32(r, _mm512_cmp_ps_mask(f, _mm512_set1_ps(0.5f), _CMP_GE_OQ), r, one);
         r = _mm512_mask_sub_epi32(r, _mm512_cmp_ps_mask(f, _mm512_set1_ps(-0.5f), _CMP_LE_OQ), r, one);
         _mm512_mask_cvtepi32_storeu_epi8(x + k, m, r);
+    }
+#elif TENET_S8_AVX2
+    /* the same float32 operations 8 lanes at a time; a masked-off lane loads zeros and gives 0 */
+    const __m256i exp_bits = _mm256_set1_epi32(0x7f800000);
+    for (k = 0; k < n; k += 8u) {
+        const size_t nb = n - k < 8u ? n - k : 8u;
+        const __m256i m = tenet_s8_v8_lanes(nb);
+        const __m256 o = _mm256_maskload_ps(obs + k, m);
+        const __m256 mu = _mm256_maskload_ps(mean + k, m);
+        const __m256 inf_nan = _mm256_castsi256_ps(
+            _mm256_cmpeq_epi32(_mm256_and_si256(_mm256_castps_si256(o), exp_bits), exp_bits));
+        __m256 t = _mm256_sub_ps(_mm256_blendv_ps(o, mu, inf_nan), mu);
+        __m256 f;
+        __m256i r;
+        t = _mm256_mul_ps(t, _mm256_maskload_ps(mul + k, m));
+        t = _mm256_min_ps(_mm256_max_ps(t, _mm256_set1_ps(-127.0f)), _mm256_set1_ps(127.0f));
+        r = _mm256_cvttps_epi32(t);
+        f = _mm256_sub_ps(t, _mm256_cvtepi32_ps(r));
+        r = _mm256_sub_epi32(r, _mm256_castps_si256(_mm256_cmp_ps(f, _mm256_set1_ps(0.5f), _CMP_GE_OQ)));  /* +1 */
+        r = _mm256_add_epi32(r, _mm256_castps_si256(_mm256_cmp_ps(f, _mm256_set1_ps(-0.5f), _CMP_LE_OQ))); /* -1 */
+        tenet_s8_v8_store_bytes(r, nb, x + k);
     }
 #else
     for (k = 0; k < n; ++k) {
@@ -434,6 +520,271 @@ static inline void tenet_s8_requant16(__m512i acc, const int32_t *TENET_S8_RESTR
 }
 #endif
 
+#if TENET_S8_AVX2
+/* x86 AVX2 (and AVX-VNNI). One 256-bit vector holds one group of four inputs for 8
+ * consecutive outputs (32 bytes of the INTERLEAVED LAYOUT). vpmaddubsw multiplies unsigned by
+ * signed bytes and adds adjacent pairs into int16 with saturation, so the unsigned operand must
+ * stay <= 127 for the pair sums to be exact (|2 * 127 * 127| < 2^15): it is |x| (vpabsb), and
+ * the signed operand the weights with the sign of x moved onto them (vpsignb: w * sign(x),
+ * exact because w is in [-127, 127]). After a ReLU (every x >= 0) x itself is the unsigned
+ * operand and vpsignb is skipped. vpmaddwd by ones adds the two int16 pair sums into the
+ * output's int32 lane (exact). Under AVX-VNNI the same operands go to vpdpbusd, which
+ * multiplies and adds the four products into int32 in one instruction (no saturation). */
+
+/* The four bytes x[0..3] in every 32-bit lane. */
+static inline __m256i tenet_s8_v8_bcast4(const int8_t *TENET_S8_RESTRICT x)
+{
+    int32_t v;
+    __builtin_memcpy(&v, x, 4);
+    return _mm256_set1_epi32(v);
+}
+
+/* acc + per 32-bit lane the four products of u (unsigned bytes, each <= 127) and s (signed). */
+static inline __m256i tenet_s8_v8_madd(__m256i acc, __m256i u, __m256i s)
+{
+#if TENET_S8_AVX2 == 2
+    return _mm256_dpbusd_avx_epi32(acc, u, s);
+#else
+    return _mm256_add_epi32(acc, _mm256_madd_epi16(_mm256_maddubs_epi16(u, s), _mm256_set1_epi16(1)));
+#endif
+}
+
+/* 1 if some x[i] < 0 (i < n, n % 4 == 0). */
+static inline int tenet_s8_v8_any_negative(const int8_t *TENET_S8_RESTRICT x, size_t n)
+{
+    uint32_t neg = 0, v;
+    size_t i = 0;
+    for (; i + 32u <= n; i += 32u) {
+        neg |= (uint32_t)_mm256_movemask_epi8(_mm256_loadu_si256((const __m256i *)(const void *)(x + i)));
+    }
+    for (; i < n; i += 4u) {
+        __builtin_memcpy(&v, x + i, 4);
+        neg |= v & 0x80808080u;
+    }
+    return neg != 0;
+}
+
+/* a[v] lane r += sum_i x[i] W[o][i], o = start + 8 v + r, for the 64 consecutive outputs whose
+ * first weight word is at p = w + 4 * start, groups gstep = 4 * n_out bytes apart: eight
+ * accumulators in registers, one broadcast of x per group. */
+static inline void tenet_s8_v8_dots64(const int8_t *TENET_S8_RESTRICT x, size_t row,
+                                      const int8_t *TENET_S8_RESTRICT p, size_t gstep, int negative,
+                                      __m256i *TENET_S8_RESTRICT a)
+{
+    __m256i a0 = a[0], a1 = a[1], a2 = a[2], a3 = a[3], a4 = a[4], a5 = a[5], a6 = a[6], a7 = a[7];
+    const __m256i *q;
+    size_t g;
+    if (negative) {
+        for (g = 0; g < row; g += 4u, p += gstep) {
+            const __m256i xb = tenet_s8_v8_bcast4(x + g), ux = _mm256_abs_epi8(xb);
+            q = (const __m256i *)(const void *)p;
+            a0 = tenet_s8_v8_madd(a0, ux, _mm256_sign_epi8(_mm256_loadu_si256(q), xb));
+            a1 = tenet_s8_v8_madd(a1, ux, _mm256_sign_epi8(_mm256_loadu_si256(q + 1), xb));
+            a2 = tenet_s8_v8_madd(a2, ux, _mm256_sign_epi8(_mm256_loadu_si256(q + 2), xb));
+            a3 = tenet_s8_v8_madd(a3, ux, _mm256_sign_epi8(_mm256_loadu_si256(q + 3), xb));
+            a4 = tenet_s8_v8_madd(a4, ux, _mm256_sign_epi8(_mm256_loadu_si256(q + 4), xb));
+            a5 = tenet_s8_v8_madd(a5, ux, _mm256_sign_epi8(_mm256_loadu_si256(q + 5), xb));
+            a6 = tenet_s8_v8_madd(a6, ux, _mm256_sign_epi8(_mm256_loadu_si256(q + 6), xb));
+            a7 = tenet_s8_v8_madd(a7, ux, _mm256_sign_epi8(_mm256_loadu_si256(q + 7), xb));
+        }
+    } else {
+        for (g = 0; g < row; g += 4u, p += gstep) {
+            const __m256i xb = tenet_s8_v8_bcast4(x + g);
+            q = (const __m256i *)(const void *)p;
+            a0 = tenet_s8_v8_madd(a0, xb, _mm256_loadu_si256(q));
+            a1 = tenet_s8_v8_madd(a1, xb, _mm256_loadu_si256(q + 1));
+            a2 = tenet_s8_v8_madd(a2, xb, _mm256_loadu_si256(q + 2));
+            a3 = tenet_s8_v8_madd(a3, xb, _mm256_loadu_si256(q + 3));
+            a4 = tenet_s8_v8_madd(a4, xb, _mm256_loadu_si256(q + 4));
+            a5 = tenet_s8_v8_madd(a5, xb, _mm256_loadu_si256(q + 5));
+            a6 = tenet_s8_v8_madd(a6, xb, _mm256_loadu_si256(q + 6));
+            a7 = tenet_s8_v8_madd(a7, xb, _mm256_loadu_si256(q + 7));
+        }
+    }
+    a[0] = a0; a[1] = a1; a[2] = a2; a[3] = a3; a[4] = a4; a[5] = a5; a[6] = a6; a[7] = a7;
+}
+
+/* The same for nb <= 8 outputs (one vector; a partial one through vpmaskmovd), two chains. */
+static inline __m256i tenet_s8_v8_dots8(const int8_t *TENET_S8_RESTRICT x, size_t row,
+                                        const int8_t *TENET_S8_RESTRICT p, size_t gstep, size_t nb, int negative,
+                                        __m256i acc)
+{
+    const __m256i m = tenet_s8_v8_lanes(nb);
+    __m256i a1 = _mm256_setzero_si256(), w0, w1;
+    size_t g = 0;
+    for (; g + 8u <= row; g += 8u, p += 2u * gstep) {
+        const __m256i x0 = tenet_s8_v8_bcast4(x + g), x1 = tenet_s8_v8_bcast4(x + g + 4u);
+        if (nb == 8u) {
+            w0 = _mm256_loadu_si256((const __m256i *)(const void *)p);
+            w1 = _mm256_loadu_si256((const __m256i *)(const void *)(p + gstep));
+        } else {
+            w0 = _mm256_maskload_epi32((const int *)(const void *)p, m);
+            w1 = _mm256_maskload_epi32((const int *)(const void *)(p + gstep), m);
+        }
+        if (negative) {
+            acc = tenet_s8_v8_madd(acc, _mm256_abs_epi8(x0), _mm256_sign_epi8(w0, x0));
+            a1 = tenet_s8_v8_madd(a1, _mm256_abs_epi8(x1), _mm256_sign_epi8(w1, x1));
+        } else {
+            acc = tenet_s8_v8_madd(acc, x0, w0);
+            a1 = tenet_s8_v8_madd(a1, x1, w1);
+        }
+    }
+    if (g < row) { /* row % 8 == 4 */
+        const __m256i x0 = tenet_s8_v8_bcast4(x + g);
+        w0 = nb == 8u ? _mm256_loadu_si256((const __m256i *)(const void *)p)
+                      : _mm256_maskload_epi32((const int *)(const void *)p, m);
+        acc = negative ? tenet_s8_v8_madd(acc, _mm256_abs_epi8(x0), _mm256_sign_epi8(w0, x0))
+                       : tenet_s8_v8_madd(acc, x0, w0);
+    }
+    return _mm256_add_epi32(acc, a1);
+}
+
+/* Sums of the (up to) 64 outputs from `start`: acc[v] lane r = b[o] + sum_i x[i] W[o][i], o =
+ * start + 8 v + r (lanes past n_out: 0). Returns the number of outputs done. */
+static inline size_t tenet_s8_v8_chunk_sums(const int8_t *TENET_S8_RESTRICT x, size_t row,
+                                            const int8_t *TENET_S8_RESTRICT w, const int32_t *TENET_S8_RESTRICT b,
+                                            size_t n_out, size_t start, int negative, __m256i *TENET_S8_RESTRICT acc)
+{
+    const size_t gstep = 4u * n_out, n = n_out - start < 64u ? n_out - start : 64u;
+    size_t v;
+    for (v = 0; 8u * v < n; ++v) {
+        const size_t nb = n - 8u * v < 8u ? n - 8u * v : 8u;
+        acc[v] = _mm256_maskload_epi32((const int *)(const void *)(b + start + 8u * v), tenet_s8_v8_lanes(nb));
+    }
+    if (n == 64u) {
+        tenet_s8_v8_dots64(x, row, w + 4u * start, gstep, negative, acc);
+    } else {
+        for (v = 0; 8u * v < n; ++v) {
+            const size_t nb = n - 8u * v < 8u ? n - 8u * v : 8u;
+            acc[v] = tenet_s8_v8_dots8(x, row, w + 4u * (start + 8u * v), gstep, nb, negative, acc[v]);
+        }
+    }
+    return n;
+}
+
+/* The requantisation rule on 8 lanes (tenet_s8_requant16's arithmetic): p = max(acc, 0) *
+ * mult by vpmuludq (exact, both below 2^31), q = p >> (shift - 1) clamped to 255, y = (q + 1)
+ * >> 1, saturated to 127 by the packing. */
+static inline void tenet_s8_v8_requant(__m256i acc, const int32_t *TENET_S8_RESTRICT mult,
+                                       const uint8_t *TENET_S8_RESTRICT shift, size_t nb,
+                                       int8_t *TENET_S8_RESTRICT y)
+{
+    const __m256i one = _mm256_set1_epi32(1), low = _mm256_set1_epi64x(0xffffffff), q255 = _mm256_set1_epi64x(255);
+    const __m256i pos = _mm256_max_epi32(acc, _mm256_setzero_si256());
+    const __m256i mu = _mm256_maskload_epi32((const int *)(const void *)mult, tenet_s8_v8_lanes(nb));
+    uint64_t sh = 0x0101010101010101u; /* shift 1 in the lanes past nb */
+    __m256i s1, qe, qo;
+    size_t k;
+    if (nb == 8u) {
+        __builtin_memcpy(&sh, shift, 8);
+    } else { /* into a register byte by byte (a copy loop to memory would become a memcpy call) */
+        for (k = 0; k < nb; ++k) {
+            sh = (sh & ~((uint64_t)0xff << (8u * k))) | ((uint64_t)shift[k] << (8u * k));
+        }
+    }
+    s1 = _mm256_sub_epi32(_mm256_cvtepu8_epi32(_mm_cvtsi64_si128((long long)sh)), one);
+    qe = _mm256_srlv_epi64(_mm256_mul_epu32(pos, mu), _mm256_and_si256(s1, low));
+    qo = _mm256_srlv_epi64(_mm256_mul_epu32(_mm256_srli_epi64(pos, 32), _mm256_srli_epi64(mu, 32)),
+                           _mm256_srli_epi64(s1, 32));
+    qe = _mm256_blendv_epi8(qe, q255, _mm256_cmpgt_epi64(qe, q255)); /* p < 2^62: signed compare is fine */
+    qo = _mm256_blendv_epi8(qo, q255, _mm256_cmpgt_epi64(qo, q255));
+    tenet_s8_v8_store_bytes(_mm256_srli_epi32(_mm256_add_epi32(_mm256_or_si256(qe, _mm256_slli_epi64(qo, 32)), one), 1),
+                            nb, y);
+}
+#endif
+
+#if TENET_S8_NEON
+/* AArch64 NEON. One 128-bit vector holds one group of four inputs for 4 consecutive outputs
+ * (16 bytes of the INTERLEAVED LAYOUT); blocks of up to 16 outputs (4 vectors) share one
+ * broadcast of the four inputs. Signed by signed bytes, so no offset trick:
+ *   sdot (__ARM_FEATURE_DOTPROD, e.g. -march=armv8.2-a+dotprod: Cortex-A55/A76 and later,
+ *       Apple M1): each 32-bit lane gains the four products of its bytes, exact in int32;
+ *   otherwise smull + smlal: int8 x int8 -> int16 products of two consecutive groups summed in
+ *       one int16 lane (|2 * 127 * 127| < 2^15, exact), then sadalp adds adjacent int16 pairs
+ *       into int32 (lanes: output 0 inputs 0+1, output 0 inputs 2+3, output 1 ...); addp of the
+ *       two halves' accumulators gives one int32 per output at the end.
+ * Outputs past the last multiple of 4 take the reference loop (no read past the weights). */
+#define TENET_S8_NEON_BLOCK 16
+
+/* The four bytes x[0..3] in every 32-bit lane. */
+static inline int8x16_t tenet_s8_neon_bcast4(const int8_t *TENET_S8_RESTRICT x)
+{
+    int32_t v;
+    __builtin_memcpy(&v, x, 4);
+    return vreinterpretq_s8_s32(vdupq_n_s32(v));
+}
+
+/* sums[4v + r] = b[4v + r] + sum_i x[i] W[4v + r][i] for nv (<= 4) vectors of 4 outputs whose
+ * first weight word is at p, groups gstep = 4 * n_out bytes apart; sums has 16 entries (those
+ * past 4 nv: unspecified). */
+static inline void tenet_s8_neon_vectors(const int8_t *TENET_S8_RESTRICT x, size_t row,
+                                         const int8_t *TENET_S8_RESTRICT p, size_t gstep, size_t nv,
+                                         const int32_t *TENET_S8_RESTRICT b, int32_t *TENET_S8_RESTRICT sums)
+{
+    size_t g, v;
+#if TENET_S8_NEON == 2
+    int32x4_t a[4];
+    for (v = 0; v < 4u; ++v) { /* all four: gcc -O3 cannot see that only nv are read */
+        a[v] = vdupq_n_s32(0);
+    }
+    for (g = 0; g < row; g += 4u, p += gstep) {
+        const int8x16_t xb = tenet_s8_neon_bcast4(x + g);
+        for (v = 0; v < nv; ++v) {
+            a[v] = vdotq_s32(a[v], vld1q_s8(p + 16u * v), xb);
+        }
+    }
+    /* All four vectors stored (sums has room), the bias added to the nv real ones: a store loop
+     * of nv plain copies would become a call to memcpy at -Os. */
+    for (v = 0; v < 4u; ++v) {
+        vst1q_s32(sums + 4u * v, v < nv ? vaddq_s32(a[v], vld1q_s32(b + 4u * v)) : a[v]);
+    }
+#else
+    int32x4_t lo[4], hi[4];
+    for (v = 0; v < 4u; ++v) { /* all four: gcc -O3 cannot see that only nv are read */
+        lo[v] = vdupq_n_s32(0);
+        hi[v] = lo[v];
+    }
+    for (g = 0; g + 8u <= row; g += 8u, p += 2u * gstep) {
+        const int8x16_t x0 = tenet_s8_neon_bcast4(x + g), x1 = tenet_s8_neon_bcast4(x + g + 4u);
+        for (v = 0; v < nv; ++v) {
+            const int8x16_t w0 = vld1q_s8(p + 16u * v), w1 = vld1q_s8(p + gstep + 16u * v);
+            lo[v] = vpadalq_s16(lo[v], vmlal_s8(vmull_s8(vget_low_s8(w0), vget_low_s8(x0)), vget_low_s8(w1), vget_low_s8(x1)));
+            hi[v] = vpadalq_s16(hi[v], vmlal_high_s8(vmull_high_s8(w0, x0), w1, x1));
+        }
+    }
+    if (g < row) { /* row % 8 == 4: one group left */
+        const int8x16_t x0 = tenet_s8_neon_bcast4(x + g);
+        for (v = 0; v < nv; ++v) {
+            const int8x16_t w0 = vld1q_s8(p + 16u * v);
+            lo[v] = vpadalq_s16(lo[v], vmull_s8(vget_low_s8(w0), vget_low_s8(x0)));
+            hi[v] = vpadalq_s16(hi[v], vmull_high_s8(w0, x0));
+        }
+    }
+    for (v = 0; v < 4u; ++v) { /* as above: all four, the bias on the nv real ones */
+        const int32x4_t sv = vpaddq_s32(lo[v], hi[v]);
+        vst1q_s32(sums + 4u * v, v < nv ? vaddq_s32(sv, vld1q_s32(b + 4u * v)) : sv);
+    }
+#endif
+}
+
+/* sums[k] = b[o + k] + sum_i x[i] W[o + k][i] for the whole vectors of 4 among the (up to)
+ * TENET_S8_NEON_BLOCK outputs from o; returns how many outputs that is (the caller takes the
+ * reference loop for the rest: here, clang -O3 would turn the row == 0 case of that loop into
+ * a call to memcpy, which a no-libc image lacks). */
+static inline size_t tenet_s8_neon_sums(const int8_t *TENET_S8_RESTRICT x, size_t row,
+                                        const int8_t *TENET_S8_RESTRICT w, const int32_t *TENET_S8_RESTRICT b,
+                                        size_t n_out, size_t o, int32_t *TENET_S8_RESTRICT sums)
+{
+    const size_t nb = n_out - o < TENET_S8_NEON_BLOCK ? n_out - o : TENET_S8_NEON_BLOCK, nv = nb / 4u;
+    if (nv == 4u) { /* a constant trip count: the accumulators stay in registers */
+        tenet_s8_neon_vectors(x, row, w + 4u * o, 4u * n_out, 4u, b + o, sums);
+    } else if (nv) {
+        tenet_s8_neon_vectors(x, row, w + 4u * o, 4u * n_out, nv, b + o, sums);
+    }
+    return 4u * nv;
+}
+#endif
+
 #if TENET_S8_HOST
 /* Outputs per block of the host loop: 16 outputs = 64 weight bytes per group of four inputs. */
 #define TENET_S8_HOST_BLOCK 16
@@ -522,6 +873,29 @@ static inline void tenet_dense_relu_s8(const int8_t *TENET_S8_RESTRICT x, size_t
                                y + o + 16u * v);
         }
     }
+#elif TENET_S8_AVX2
+    const int negative = tenet_s8_v8_any_negative(x, row);
+    __m256i acc[8];
+    size_t n, v;
+    (void)scratch;
+    for (o = 0; o < n_out; o += n) {
+        n = tenet_s8_v8_chunk_sums(x, row, w, b, n_out, o, negative, acc);
+        for (v = 0; 8u * v < n; ++v) {
+            tenet_s8_v8_requant(acc[v], mult + o + 8u * v, shift + o + 8u * v, n - 8u * v < 8u ? n - 8u * v : 8u,
+                                y + o + 8u * v);
+        }
+    }
+#elif TENET_S8_NEON
+    int32_t sums[TENET_S8_NEON_BLOCK];
+    size_t k, done;
+    (void)scratch;
+    for (o = 0; o < n_out; o += TENET_S8_NEON_BLOCK) {
+        done = tenet_s8_neon_sums(x, row, w, b, n_out, o, sums);
+        for (k = 0; k < TENET_S8_NEON_BLOCK && o + k < n_out; ++k) {
+            const int32_t acc = k < done ? sums[k] : tenet_dot_s8_ref(x, w + 4u * (o + k), row, 4u * n_out, b[o + k]);
+            y[o + k] = tenet_requant_relu_s8(acc, mult[o + k], shift[o + k]);
+        }
+    }
 #elif TENET_S8_HOST
     int32_t sums[TENET_S8_HOST_BLOCK];
     size_t k;
@@ -568,6 +942,33 @@ static inline void tenet_dense_out_s8(const int8_t *TENET_S8_RESTRICT x, size_t 
             __m512 f = _mm512_mul_ps(_mm512_cvtepi32_ps(sums[v]), _mm512_maskz_loadu_ps(k, scale + o + 16u * v));
             f = _mm512_min_ps(_mm512_max_ps(f, _mm512_set1_ps(-1.0f)), _mm512_set1_ps(1.0f)); /* never NaN */
             _mm512_mask_storeu_ps(act + o + 16u * v, k, f);
+        }
+    }
+#elif TENET_S8_AVX2
+    const int negative = tenet_s8_v8_any_negative(x, row);
+    __m256i sums[8];
+    size_t n, v;
+    (void)scratch;
+    for (o = 0; o < n_out; o += n) {
+        n = tenet_s8_v8_chunk_sums(x, row, w, b, n_out, o, negative, sums);
+        for (v = 0; 8u * v < n; ++v) {
+            const __m256i k = tenet_s8_v8_lanes(n - 8u * v < 8u ? n - 8u * v : 8u);
+            __m256 f = _mm256_mul_ps(_mm256_cvtepi32_ps(sums[v]), _mm256_maskload_ps(scale + o + 8u * v, k));
+            f = _mm256_min_ps(_mm256_max_ps(f, _mm256_set1_ps(-1.0f)), _mm256_set1_ps(1.0f)); /* never NaN */
+            _mm256_maskstore_ps(act + o + 8u * v, k, f);
+        }
+    }
+#elif TENET_S8_NEON
+    int32_t sums[TENET_S8_NEON_BLOCK];
+    size_t k, done;
+    float v;
+    (void)scratch;
+    for (o = 0; o < n_out; o += TENET_S8_NEON_BLOCK) {
+        done = tenet_s8_neon_sums(x, row, w, b, n_out, o, sums);
+        for (k = 0; k < TENET_S8_NEON_BLOCK && o + k < n_out; ++k) {
+            const int32_t acc = k < done ? sums[k] : tenet_dot_s8_ref(x, w + 4u * (o + k), row, 4u * n_out, b[o + k]);
+            v = (float)acc * scale[o + k];
+            act[o + k] = v > 1.0f ? 1.0f : (v < -1.0f ? -1.0f : v);
         }
     }
 #elif TENET_S8_HOST

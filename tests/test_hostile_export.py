@@ -390,7 +390,8 @@ def _accepts(cc: str, flag: str) -> bool:
 
 NM_BUILDS = [  # (compiler, flags); {P} is the header's macro prefix
     ("clang", "-O3 -march=native"), ("gcc", "-O3 -march=native"),
-    ("clang", "-O3 -march=haswell"), ("gcc", "-O3 -march=haswell"),  # the int8 host loop of AVX2 machines
+    ("clang", "-O3 -march=haswell"), ("gcc", "-O3 -march=haswell"),  # the int8 AVX2 path
+    ("clang", "-O3 -march=haswell -D{P}_P_S8_NO_SIMD"),  # the int8 host loop of AVX2 machines
     ("clang", "-Os"), ("clang", "-O2 -D{P}_P_F32_PORTABLE -D{P}_P_S8_NO_SIMD -D{P}_P_S8_NO_HOST"),
     ("gcc", "-O3 -D{P}_P_F32_PORTABLE -D{P}_P_S8_NO_SIMD -D{P}_P_S8_NO_HOST"),
     ("clang", "-Os -m32 -ffreestanding -fno-pic -D{P}_P_S8_FORCE_HOST"),

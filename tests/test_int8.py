@@ -142,6 +142,25 @@ def host_has_avx512_vnni() -> bool:
     return all(f"#define {m} 1" in out for m in ("__AVX512F__", "__AVX512BW__", "__AVX512VL__", "__AVX512VNNI__"))
 
 
+def native_macros(*flags: str) -> set[str]:
+    """The macros gcc predefines for `flags` (default -march=native) that name an ISA extension."""
+    out = subprocess.run(["gcc", *(flags or ("-march=native",)), "-dM", "-E", "-x", "c", "/dev/null"],
+                         capture_output=True, text=True).stdout
+    return {line.split()[1] for line in out.splitlines() if line.startswith("#define __")}
+
+
+def native_path() -> str:
+    """The int8 path the header should pick at -march=native on this machine."""
+    m = native_macros()
+    if host_has_avx512_vnni():
+        return "avx512"
+    if "__AVX2__" in m:
+        return "avx2"
+    if "__aarch64__" in m:
+        return "neon"
+    return "portable"
+
+
 @pytest.mark.parametrize("defines", [("-DTENET_POLICY_P_S8_NO_SIMD", "-DTENET_POLICY_P_S8_NO_HOST"),
                                      ("-DTENET_POLICY_P_S8_EMULATE_DSP",),
                                      ("-march=native",)], ids=["portable", "dsp-emulated", "native"])
@@ -153,7 +172,7 @@ def test_every_integer_matches_numpy(tmp_path, quantized, policy, defines):
     check_all_bits(run_internals(tmp_path, header, obs, defines, opt="-O3"), quantized, obs, "+".join(defines))
     assert "TENET_POLICY_P_S8_DSP" in header.read_text()
     want = {"-DTENET_POLICY_P_S8_NO_SIMD": "portable", "-DTENET_POLICY_P_S8_EMULATE_DSP": "dsp",
-            "-march=native": "avx512" if host_has_avx512_vnni() else "host"}[defines[0]]
+            "-march=native": native_path()}[defines[0]]
     assert selected_path(tmp_path, header, defines) == want  # 64-bit host: never the slow loop by default
     if defines == ("-march=native",) and host_has_avx512_vnni():
         # the SIMD path really was compiled in: its intrinsics are in the object
@@ -168,8 +187,9 @@ def selected_path(tmp_path: Path, header: Path, flags: tuple[str, ...]) -> str:
     src.write_text(f'#include "{header.name}"\n')
     out = subprocess.run(["gcc", *STRICT, *flags, "-dM", "-E", f"-I{tmp_path}", str(src)], capture_output=True,
                          text=True, check=True).stdout
-    on = {m for m in ("DSP", "AVX512", "HOST") if f"#define TENET_POLICY_P_S8_{m} 0" not in out}
+    on = {m for m in ("DSP", "AVX512", "AVX2", "NEON", "HOST") if f"#define TENET_POLICY_P_S8_{m} 0" not in out}
     return {frozenset({"DSP"}): "dsp", frozenset({"AVX512"}): "avx512", frozenset({"HOST"}): "host",
+            frozenset({"AVX2"}): "avx2", frozenset({"NEON"}): "neon",
             frozenset(): "portable"}.get(frozenset(on), "+".join(sorted(on)))
 
 
@@ -189,6 +209,57 @@ def test_host_loop_matches_numpy(tmp_path, quantized, policy, march):
     obs = np.concatenate([synthetic_obs(policy, 1000, 9), adversarial_obs(policy, 300), recorded_obs()])
     for cc in ("gcc", "clang") if shutil.which("clang") else ("gcc",):
         check_all_bits(run_internals(tmp_path, header, obs, flags, cc=cc, opt="-O3"), quantized, obs, f"{cc} {march}")
+
+
+def cpu_flags() -> set[str]:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                return set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return set()
+
+
+AVX2_FLAGS = ("-mavx2", "-mfma", "-mno-avx512f")
+
+
+@pytest.mark.parametrize("variant", ["avx2", "avx-vnni"])
+def test_avx2_intrinsics_match_numpy(tmp_path, quantized, policy, variant):
+    """The x86 AVX2 path of hosts without AVX-512 (vpmaddubsw + vpmaddwd; with -mavxvnni the
+    256-bit vpdpbusd), gcc and clang at -O2 and -O3, against numpy on random, adversarial and
+    real inputs. Built here with -mno-avx512f: __AVX512F__ must then be undefined, so even an
+    AVX-512 machine runs the AVX2 code."""
+    flags = (*AVX2_FLAGS, *(("-mavxvnni",) if variant == "avx-vnni" else ()))
+    need = {"avx2": "avx2", "avx-vnni": "avx_vnni"}[variant]
+    if not all(gcc_accepts(f) for f in flags):
+        pytest.skip(f"gcc does not accept {' '.join(flags)} (not an x86 host)")
+    if need not in cpu_flags():
+        pytest.skip(f"this CPU has no {need}: it cannot run the {variant} path")
+    macros = native_macros(*flags)
+    assert "__AVX2__" in macros and "__AVX512F__" not in macros
+    assert ("__AVXVNNI__" in macros) == (variant == "avx-vnni")
+    header = write_header(tmp_path, quantized)
+    assert selected_path(tmp_path, header, flags) == "avx2"
+    obs = np.concatenate([synthetic_obs(policy, 1000, 21), adversarial_obs(policy, 300), recorded_obs()])
+    for cc in ("gcc", "clang") if shutil.which("clang") else ("gcc",):
+        for opt in ("-O2", "-O3"):
+            c = run_internals(tmp_path, header, obs, flags, cc=cc, opt=opt)
+            check_all_bits(c, quantized, obs, f"{cc} {opt} {variant}")
+    # no call to any function (clang turns variable-length byte copies into memcpy calls)
+    (tmp_path / "ctl.c").write_text(f'#include "{header.name}"\nvoid ctl(const float *o, float *a);\n'
+                                    "void ctl(const float *o, float *a) { tenet_policy_act(o, a); }\n")
+    for cc in ("gcc", "clang") if shutil.which("clang") else ("gcc",):
+        for opt in ("-O1", "-O2", "-O3", "-Os"):
+            subprocess.run([cc, *STRICT, opt, *flags, "-c", "ctl.c", "-o", "ctl.o"], cwd=tmp_path, check=True)
+            nm = subprocess.run(["nm", "-u", "ctl.o"], cwd=tmp_path, capture_output=True, text=True).stdout
+            assert not nm.split(), f"{cc} {opt} {variant}: calls {nm.split()}"
+    # the masked loads and stores of partial vectors never touch memory past the arrays
+    san = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", *flags)
+    check_all_bits(run_internals(tmp_path, header, obs[:400], san, opt="-O1"), quantized, obs[:400], f"asan {variant}")
+    exe = tmp_path / f"internals{len(flags)}clang-O3" if shutil.which("clang") else tmp_path / f"internals{len(flags)}gcc-O3"
+    dis = subprocess.run(["objdump", "-d", str(exe)], capture_output=True, text=True).stdout
+    assert ("vpdpbusd" if variant == "avx-vnni" else "vpmaddubsw") in dis and "zmm" not in dis
 
 
 def test_cffi_actions_match_numpy_bit_for_bit(tmp_path, quantized, policy):

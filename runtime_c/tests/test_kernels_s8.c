@@ -5,9 +5,11 @@
  *
  * Built several ways by CMake: the portable loop at -O2 (-DTENET_S8_NO_SIMD -DTENET_S8_NO_HOST),
  * -DTENET_S8_EMULATE_DSP (the SXTB16/SMLAD loop on portable emulations of the instructions),
- * -O3 -march=native (the AVX-512 VNNI path where the CPU has it) and the blocked host loop of
+ * -O3 -march=native (the AVX-512 VNNI path where the CPU has it), the AVX2 intrinsics at -O2/-O3
+ * (-mavx2 -mfma -mno-avx512f) and on AVX-VNNI (-mavxvnni), and the blocked host loop of
  * 64-bit hosts auto-vectorised at -march=native/haswell/x86-64 (-DTENET_S8_NO_SIMD); ctest
- * requires identical digests. Tolerance: 0 LSB
+ * requires identical digests. tests/test_c_aarch64.py builds it for AArch64 (NEON smlal and
+ * sdot) and runs it under qemu-aarch64 against the x86 digest. Tolerance: 0 LSB
  * everywhere. Weights are written here in the logical (out, in) order and packed into the
  * INTERLEAVED LAYOUT by this file's own packer; the path under test is compared with an independent
  * int64 computation on the logical weights, and the rounding rules with hand-made cases.
@@ -29,6 +31,10 @@ static const char *path_name(void)
     return TENET_S8_DSP == 1 ? "dsp" : "dsp-emulated";
 #elif TENET_S8_AVX512
     return "avx512-vnni";
+#elif TENET_S8_AVX2
+    return TENET_S8_AVX2 == 2 ? "avx-vnni" : "avx2";
+#elif TENET_S8_NEON
+    return TENET_S8_NEON == 2 ? "neon-dotprod" : "neon";
 #elif TENET_S8_HOST
     return "host";
 #else
