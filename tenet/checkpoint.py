@@ -21,13 +21,14 @@ from safetensors.torch import save_file
 
 from tenet.errors import TenetError
 from tenet.paths import atomic_output
-from tenet.hypernet import HEAD_DTYPES, HyperConfig, TeNet
+from tenet.hypernet import HEAD_DTYPES, HEAD_FORMS, HyperConfig, TeNet
 from tenet.policy import PolicySpec
 from tenet.pretrained import SHIPPED, default_checkpoint_path
 from tenet.quantities import QuantitySlot, feature_dim, read_slots, sentence_features, spec_from_dict
 
 FORMAT = "tenet-checkpoint"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # the newest this TeNet reads; 2 = a non-dense head form (a dense head is still written as 1,
+# so older TeNets keep reading it and refuse a lowrank / chunked file as "newer" rather than "damaged")
 _META_KEY = "tenet_config"
 
 
@@ -120,7 +121,7 @@ def save_checkpoint(
 
     config = {
         "format": FORMAT,
-        "format_version": FORMAT_VERSION,
+        "format_version": 1 if model.cfg.head == "dense" else 2,
         "suite": suite,
         "encoder": encoder,
         "pooling": pooling,
@@ -134,7 +135,8 @@ def save_checkpoint(
     }
     tensors = {f"model.{k}": v.detach().contiguous().clone() for k, v in model.state_dict().items()}
     if model.cfg.head_dtype == "float16":  # the bulk of the file: half the bytes (loads back as float32)
-        tensors["model.head.weight"] = tensors["model.head.weight"].to(torch.float16)
+        for name in _head_tensors(tensors):
+            tensors[name] = tensors[name].to(torch.float16)
     tensors["obs_mean"] = torch.as_tensor(np.asarray(obs_mean, dtype=np.float32))
     tensors["obs_std"] = torch.as_tensor(np.asarray(obs_std, dtype=np.float32))
     tensors["train_embeddings"] = torch.as_tensor(np.asarray(train_embeddings, dtype=np.float32))
@@ -243,6 +245,14 @@ def read_config(path: Path, meta: dict) -> tuple[dict, PolicySpec, HyperConfig]:
         raise bad("hyper_config offset_scale / log_std_min / log_std_max must be finite numbers")
     if hc.get("head_dtype", "float32") not in HEAD_DTYPES:
         raise bad(f"hyper_config head_dtype {hc.get('head_dtype')!r}")
+    head = hc.get("head", "dense")  # checkpoints before head forms: dense
+    if head not in HEAD_FORMS:
+        raise bad(f"hyper_config head {head!r} (this TeNet knows {', '.join(HEAD_FORMS)})")
+    if head != "dense" and version < 2:
+        raise bad(f"a {head} head in a format_version {version} file")
+    for key in ("head_rank", "head_chunk", "chunk_embed_dim", "head_hidden"):
+        if key in hc and not _size(hc[key]):
+            raise bad(f"hyper_config {key} must be a positive integer")
     quantity_dim = hc.get("quantity_dim", 0)
     if not (_size(quantity_dim) or quantity_dim == 0):
         raise bad("hyper_config quantity_dim must be a non-negative integer")
@@ -258,11 +268,13 @@ def read_config(path: Path, meta: dict) -> tuple[dict, PolicySpec, HyperConfig]:
 def check_tensor_header(path: Path, config: dict, spec: PolicySpec, hcfg: HyperConfig,
                         header: dict[str, tuple[tuple[int, ...], str]]) -> None:
     """The tensors the config implies, by name, shape and dtype, against the file's header (built on
-    PyTorch's meta device: shapes without memory)."""
+    PyTorch's meta device: shapes without memory). Every head form's tensors (dense weight, low-rank
+    factors, chunk embeddings and generator) are named and sized by the config alone."""
     with torch.device("meta"):
         expected = {f"model.{k}": (tuple(v.shape), "F32") for k, v in TeNet(spec, hcfg).state_dict().items()}
     if hcfg.head_dtype == "float16":
-        expected["model.head.weight"] = (expected["model.head.weight"][0], "F16")
+        for name in _head_tensors(expected):
+            expected[name] = (expected[name][0], "F16")
     expected["obs_mean"] = expected["obs_std"] = ((spec.obs_dim,), "F32")
     expected["train_embeddings"] = ((len(config["train_texts"]), hcfg.embed_dim), "F32")
     missing = sorted(set(expected) - set(header))
@@ -275,6 +287,11 @@ def check_tensor_header(path: Path, config: dict, spec: PolicySpec, hcfg: HyperC
                              f"{header[name][1]} {list(header[name][0])}, the config says {dtype} {list(shape)})")
 
 
+def _head_tensors(names) -> list[str]:
+    """The head's tensor names (stored in the head dtype), whatever its form."""
+    return [k for k in names if k.startswith("model.head.")]
+
+
 def resolve_checkpoint(name_or_path: str) -> Path:
     """A shipped checkpoint's name ("mt50") or a path."""
     if name_or_path in SHIPPED:
@@ -284,12 +301,13 @@ def resolve_checkpoint(name_or_path: str) -> Path:
 
 def random_checkpoint(path: str | Path, suite: str = "mt10", encoder: str = "minilm", seed: int = 0,
                       obs_dim: int = 39, act_dim: int = 4, embed_dim: int = 384, cond_dim: int = 64,
-                      head_dtype: str = "float32") -> Path:
-    """A valid, randomly initialised checkpoint for tests (no encoder or data needed)."""
+                      head_dtype: str = "float32", **head_form) -> Path:
+    """A valid, randomly initialised checkpoint for tests (no encoder or data needed). head_form: the
+    HyperConfig head fields (head="lowrank", head_rank=8, ...)."""
     gen = torch.Generator().manual_seed(seed)
     torch.manual_seed(seed)
     spec = PolicySpec(obs_dim=obs_dim, act_dim=act_dim)
-    model = TeNet(spec, HyperConfig(embed_dim=embed_dim, cond_dim=cond_dim, head_dtype=head_dtype))
+    model = TeNet(spec, HyperConfig(embed_dim=embed_dim, cond_dim=cond_dim, head_dtype=head_dtype, **head_form))
     model.round_head_to_storage()
     texts = [f"random task {i}" for i in range(4)]
     emb = torch.nn.functional.normalize(torch.randn(len(texts), embed_dim, generator=gen), dim=-1).numpy()

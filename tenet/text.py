@@ -94,7 +94,9 @@ class TextEncoder:
 
     @property
     def cache_key(self) -> str:
-        return hashlib.sha256(f"{self.id}|{self.pooling}|{self.max_tokens}".encode()).hexdigest()[:16]
+        # "one": vectors made one sentence per forward pass (see _encode); older batched entries differ
+        # in the last bits and are not mixed in
+        return hashlib.sha256(f"{self.id}|{self.pooling}|{self.max_tokens}|one".encode()).hexdigest()[:16]
 
     def embed(self, texts: list[str], prog: str = "tenet") -> np.ndarray:
         """Embed sentences, (n, dim) float32 unit vectors; cached on disk by (encoder, text)."""
@@ -117,7 +119,11 @@ class TextEncoder:
         with torch.no_grad():
             return self.model(**batch).last_hidden_state, batch["attention_mask"]
 
-    def _encode(self, texts: list[str], prog: str, batch_size: int = 64) -> np.ndarray:
+    def _encode(self, texts: list[str], prog: str, batch_size: int = 1) -> np.ndarray:
+        """One sentence per forward pass by default: in a padded batch a sentence's vector depends
+        in its last bits on the other sentences' lengths, so training (many sentences, some cached)
+        and export (one sentence) would embed the same words differently, and two identical runs
+        could differ through what the cache already held."""
         for t in texts:
             n = self.count_tokens(t)
             if n > self.max_tokens:

@@ -5,12 +5,18 @@ samples a few tasks, one training (L0) description per task, and a batch of that
 states; the hypernetwork generates each task's policy once and the Gaussian NLL of the expert
 label under that policy is minimised. The deterministic mean action is what gets deployed.
 
+Two options against run-to-run swing: `--ema` keeps a Polyak average of the hypernetwork's weights,
+which is what the quick evaluations score and what the checkpoint holds (the raw weights are not
+saved); `--task-loss-norm running` puts every task's mean-action error in units of its own running
+RMSE (TaskLossScale), so no task's gradient dominates the shared generator.
+
 Variants that reuse `fit` live in tenet/recipes/: policy-guided rounds (guided.py) and Ant-Dir's
 heading rotation (rotation.py); `tenet-train` (tenet/cli/train.py) picks them from its flags.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 import sys
 import time
@@ -31,7 +37,7 @@ from tenet.errors import TenetError
 from tenet.evaluate import run_episodes
 from tenet.experts import expert_tag
 from tenet.grounding import EpisodeIndex, GroundingHead, GroundingOptions, grounding_loss, sample_windows
-from tenet.hypernet import HEAD_DTYPES, HyperConfig, TeNet
+from tenet.hypernet import HEAD_DTYPES, HEAD_FORMS, HyperConfig, TeNet
 from tenet.paths import check_output_path
 from tenet.policy import PolicySpec, TorchPolicy, batched_forward
 from tenet.quantities import QuantitySlot, feature_dim, fitted_slots, sentence_features, spec_to_dict
@@ -70,6 +76,19 @@ class TrainConfig:
     head_dtype: str = option("float32", "storage of the head: float32, or float16 (half the checkpoint bytes: "
                                         "cond_dim 128 in the MT50 budget); the head is rounded to it before the final "
                                         "save, so the file is what was scored")
+    head: str = option("dense", "form of the weight-generating head (tenet/hypernet.py): dense (cond_dim x params), "
+                                "lowrank (per layer U(c) V(c) of rank --head-rank) or chunked (a shared generator on "
+                                "learned chunk embeddings, von Oswald et al. 2020)", choices=HEAD_FORMS)
+    head_rank: int = option(HyperConfig.head_rank, "lowrank: rank of each generated layer's offset (cond_dim 64, "
+                                                   "rank 16: 3.1 MB float32 for 39-256-128-4)")
+    head_chunk: int = option(HyperConfig.head_chunk, "chunked: parameters generated per chunk (the last is truncated)")
+    chunk_embed_dim: int = option(HyperConfig.chunk_embed_dim, "chunked: width of each learned chunk embedding")
+    head_hidden: int = option(HyperConfig.head_hidden, "chunked: hidden width of the shared chunk generator")
+    ema: float = option(0.0, "Polyak (EMA) decay of the hypernetwork's weights, e.g. 0.999; the average is what the "
+                             "quick evaluations score and what the checkpoint holds. 0 = off (raw weights saved)")
+    task_loss_norm: str = option("none", "running: each task's mean-action error in units of its own running RMSE "
+                                         "(no task dominates the shared gradient; replaces --beta-nll); none: plain "
+                                         "NLL", choices=("none", "running"))
     beta_nll: float = option(0.0, "beta-NLL weight (Seitzer et al. 2022): each term times stop-grad(sigma^(2 beta)); "
                                   "0 = plain Gaussian NLL. A learned sigma lets hard tasks inflate it and fade from "
                                   "the gradient; beta > 0 counters that")
@@ -139,7 +158,74 @@ def check_config(config: TrainConfig) -> Suite:
     expert_tag(suite, config.expert)  # an expert the suite does not offer fails before any collection
     if config.head_dtype not in HEAD_DTYPES:
         raise TenetError(f"--head-dtype must be one of {', '.join(HEAD_DTYPES)} (got {config.head_dtype!r})")
+    if config.head not in HEAD_FORMS:
+        raise TenetError(f"--head must be one of {', '.join(HEAD_FORMS)} (got {config.head!r})")
+    if min(config.head_rank, config.head_chunk, config.chunk_embed_dim, config.head_hidden) <= 0:
+        raise TenetError("--head-rank, --head-chunk, --chunk-embed-dim and --head-hidden must be positive")
+    if not (math.isfinite(config.ema) and 0.0 <= config.ema < 1.0):
+        raise TenetError(f"--ema must be a decay in [0, 1), e.g. 0.999, or 0 for off (got {config.ema})")
+    if config.task_loss_norm not in ("none", "running"):
+        raise TenetError(f"--task-loss-norm must be none or running (got {config.task_loss_norm!r})")
+    if config.task_loss_norm == "running" and config.beta_nll > 0:
+        raise TenetError("--task-loss-norm running and --beta-nll both reweight the tasks' errors: choose one")
     return suite
+
+
+def hyper_config(args: TrainConfig, embed_dim: int, quantity_dim: int) -> HyperConfig:
+    """The hypernetwork's sizes from the training options."""
+    return HyperConfig(embed_dim=embed_dim, cond_dim=args.cond_dim, head_dtype=args.head_dtype,
+                       quantity_dim=quantity_dim, head=args.head, head_rank=args.head_rank, head_chunk=args.head_chunk,
+                       chunk_embed_dim=args.chunk_embed_dim, head_hidden=args.head_hidden)
+
+
+class Polyak:
+    """An exponential moving average of a model's weights (Polyak averaging), kept in a copy.
+
+    decay_t = min(decay, (1 + t) / (10 + t)) after update t (TensorFlow's ExponentialMovingAverage
+    with num_updates): early on the average follows the raw weights instead of remembering the random
+    init for ~1 / (1 - decay) steps, which would make the first quick evaluations meaningless."""
+
+    def __init__(self, model: TeNet, decay: float):
+        self.decay, self.updates = decay, 0
+        self.model = copy.deepcopy(model).requires_grad_(False)
+
+    @torch.no_grad()
+    def update(self, model: TeNet) -> None:
+        self.updates += 1
+        decay = min(self.decay, (1.0 + self.updates) / (10.0 + self.updates))
+        for avg, raw in zip(self.model.parameters(), model.parameters()):
+            avg.lerp_(raw, 1.0 - decay)  # avg = decay * avg + (1 - decay) * raw
+
+
+class TaskLossScale:
+    """Per-task running loss scale for `--task-loss-norm running`.
+
+    Why: under the Gaussian NLL the mean action of task k gets the gradient (mu - y) / sigma_k^2,
+    and sigma_k^2 tracks the task's MSE, so its size is ~1 / RMSE_k: tasks already imitated well pull
+    hardest on the shared generator and the hard ones fade (beta-NLL's diagnosis; its one global beta
+    trades this off for all tasks at once). Here the mean-action term of task k is its squared error
+    divided by r_k * r_mean, r_k = sqrt(EMA of the task's detached batch MSE), r_mean the mean of the
+    r_k: the gradient becomes (mu - y) / (r_k r_mean), every task's error in units of its own running
+    RMSE, O(1) whatever the task's difficulty, and equal to the NLL's at r_k = sigma_k = r_mean. It
+    is a running estimate, not the learned sigma, so the model cannot shrink a task's weight by
+    inflating its sigma; sigma is still fitted by the NLL with the mean detached (it is not deployed)."""
+
+    def __init__(self, n_tasks: int, decay: float = 0.99, floor: float = 1e-3):
+        self.decay, self.floor = decay, floor  # floor: an RMSE below 1e-3 action units is not a scale
+        self.mse = np.full(n_tasks, np.nan)
+
+    def update(self, chosen: np.ndarray, batch_mse: np.ndarray) -> None:
+        for k, m in zip(chosen, batch_mse):
+            self.mse[k] = m if np.isnan(self.mse[k]) else self.decay * self.mse[k] + (1.0 - self.decay) * m
+
+    def rmse(self) -> np.ndarray:
+        """(n_tasks,) running RMSE, NaN for a task not yet drawn."""
+        return np.maximum(np.sqrt(self.mse), self.floor)
+
+    def weights(self, chosen: np.ndarray) -> torch.Tensor:
+        """1 / (r_k r_mean) for the chosen tasks (T,): the factor on each task's squared error."""
+        r = self.rmse()
+        return torch.as_tensor(1.0 / (r[chosen] * np.nanmean(r)), dtype=torch.float32)
 
 
 def plan_run(config: TrainConfig, suite: Suite) -> tuple[list[str], Path]:
@@ -207,9 +293,10 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
 
     # ---- model --------------------------------------------------------------------------------
     spec = PolicySpec(obs_dim=suite.obs_dim, act_dim=suite.act_dim, hidden=parse_hidden(args.hidden))
-    model = TeNet(spec, HyperConfig(embed_dim=encoder.dim, cond_dim=args.cond_dim, head_dtype=args.head_dtype,
-                                    quantity_dim=feature_dim(slots)))
+    model = TeNet(spec, hyper_config(args, encoder.dim, feature_dim(slots)))
     params = list(model.parameters())
+    ema = Polyak(model, args.ema) if args.ema > 0 else None  # what is evaluated and saved
+    loss_scale = TaskLossScale(len(tasks)) if args.task_loss_norm == "running" else None
     grounded = grounding is not None and grounding.grounding != "none"
     if grounded:  # training only: the trajectory encoder is not saved, export never needs it
         episodes_index = EpisodeIndex.build(demos, tasks)
@@ -231,7 +318,9 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
               f"read from each sentence: {feature_dim(slots)} features beside the embedding", flush=True)
     print(
         f"{PROG}: generated policy {spec.describe()}: {spec.param_count} parameters, "
-        f"{4 * spec.param_count} bytes float32; hypernetwork {model.generator_param_count()} parameters",
+        f"{4 * spec.param_count} bytes float32; hypernetwork {model.generator_param_count()} parameters, "
+        f"{args.head} head {model.head_param_count()} parameters ({model.head_bytes()} bytes {args.head_dtype})"
+        + (f"; EMA decay {args.ema:g}" if ema else "") + ("; per-task loss normalisation" if loss_scale else ""),
         flush=True,
     )
 
@@ -260,8 +349,13 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
         nll = 0.5 * (y - mean).pow(2) * inv_var + log_std.unsqueeze(1) + 0.5 * math.log(2 * math.pi)
         if args.beta_nll > 0:
             nll = nll * torch.exp(2.0 * args.beta_nll * log_std).detach().unsqueeze(1)
-        bc = nll.mean()
+        bc = nll.mean()  # what is logged as loss/nll; also the objective unless normalised per task
         loss = bc
+        if loss_scale is not None:
+            sq = (y - mean).pow(2).mean(dim=(1, 2))  # (T,) each task's batch MSE
+            loss_scale.update(chosen, sq.detach().numpy())
+            nll_sigma = (0.5 * (y - mean.detach()).pow(2) * inv_var + log_std.unsqueeze(1)).mean()  # fits sigma only
+            loss = 0.5 * (sq * loss_scale.weights(chosen)).mean() + nll_sigma
         if grounded:
             windows = sample_windows(episodes_index, obs_t, label_t, chosen, grounding.ground_windows,
                                      grounding.ground_window, ground_rng)
@@ -270,12 +364,14 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
                 pos_rows = np.array([ground_rng.choice(texts_of_task[k]) for k in chosen])
                 c_pos = model.condition(emb_t[pos_rows], q_t[pos_rows] if slots else None)
             ground, ground_logs = grounding_loss(grounding, c, trajectory_head.encode(windows), windows.owner, c_pos)
-            loss = bc + ground
+            loss = loss + ground
             for key, value in ground_logs.items():
                 ground_running[key] = value if key not in ground_running else 0.98 * ground_running[key] + 0.02 * value
         optim.zero_grad(set_to_none=True)
         loss.backward()
         optim.step()
+        if ema is not None:
+            ema.update(model)
         mse = (y - mean).pow(2).mean().item()
         running = bc.item() if running is None else 0.98 * running + 0.02 * bc.item()
         if step % 50 == 0:
@@ -285,23 +381,28 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
             history.append({"step": step, "loss/nll": round(running, 5), "loss/mse": round(mse, 6),
                             **{k: round(v, 5) for k, v in ground_running.items()}})
         if args.eval_every and (step + 1) % args.eval_every == 0 and step + 1 < args.steps:
-            quick = quick_eval(model, suite, encoder, obs_mean, obs_std, args.eval_episodes, args.seed, tasks, slots)
+            quick = quick_eval(ema.model if ema else model, suite, encoder, obs_mean, obs_std, args.eval_episodes,
+                               args.seed, tasks, slots)
             history[-1][f"eval/{suite.metric}"] = quick
             tqdm.write(f"{PROG}: step {step + 1}: held-out {suite.metric} {quick:.3f} (l0_test, "
                        f"{args.eval_episodes} ep/task)", file=sys.stderr)
     bar.close()
     train_seconds = time.time() - started
-    model.round_head_to_storage()
+    final = ema.model if ema else model  # the average, not the raw weights, is what is saved
+    final.round_head_to_storage()
 
     # ---- save ---------------------------------------------------------------------------------
     metrics = {"train_seconds": round(train_seconds, 1), "final_nll": history[-1]["loss/nll"],
                "final_mse": history[-1]["loss/mse"], "history": history,
                "expert_success": demos.success_rate, "expert_return": demos.mean_return,
                "demo_states": int(len(demos.obs)), "source_states": int(source_states)}
+    if loss_scale is not None:
+        metrics["task_loss_rmse"] = {t: None if np.isnan(r) else round(float(r), 6)  # None: never drawn
+                                     for t, r in zip(tasks, loss_scale.rmse())}
     if round_info:
         metrics.update(round_info)
     save_checkpoint(
-        out, model, suite=suite.name, encoder=encoder.id, pooling=encoder.pooling,
+        out, final, suite=suite.name, encoder=encoder.id, pooling=encoder.pooling,
         obs_mean=obs_mean, obs_std=obs_std, train_texts=train_texts, train_text_tasks=train_text_tasks,
         train_embeddings=train_embeddings, command=command, metrics=metrics,
         extra={"train_args": {**asdict(args), **(recipe_args or {})}, "task_names": tasks,

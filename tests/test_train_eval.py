@@ -126,9 +126,10 @@ def test_parallel_evaluation_gives_the_same_numbers(tiny_ckpt, tmp_path):
 
 
 # int8 vs torch: loose in closed loop. The 80-step tiny model drifts off the expert states int8 was
-# calibrated on (0.36 measured with the v2 reach demos); on calibration states tests/test_int8.py
-# bounds it by 0.1. The bit-exact match with the numpy reference (ref_tol 0) is the parity check.
-@pytest.mark.parametrize("precision,torch_tol,ref_tol", [("f32", 1e-5, 0.0), ("int8", 0.5, 0.0)])
+# calibrated on (0.36 measured with the v2 reach demos and 10 training sentences per task, 0.80 with
+# 30); on calibration states tests/test_int8.py bounds it by 0.1. The bit-exact match with the numpy
+# reference (ref_tol 0) is the parity check; 1.0 only catches an int8 policy that is not this one.
+@pytest.mark.parametrize("precision,torch_tol,ref_tol", [("f32", 1e-5, 0.0), ("int8", 1.0, 0.0)])
 def test_c_backend_drives_the_env_and_matches(tiny_ckpt, tmp_path, precision, torch_tol, ref_tol):
     out = tmp_path / f"c-{precision}.json"
     argv = ["--checkpoint", str(tiny_ckpt), "--tasks", "reach-v3", "--episodes", "1", "--backend", "c",
@@ -154,6 +155,26 @@ def test_beta_nll_changes_the_weighting_but_still_learns(tiny_ckpt, tmp_path):
     assert history[-1]["loss/mse"] < 0.5 * history[0]["loss/mse"]
     plain = tensors(tiny_ckpt)  # same seed and data, plain NLL
     assert not np.array_equal(plain["model.head.weight"], tensors(out)["model.head.weight"])
+
+
+def test_head_form_ema_and_task_norm_through_the_entry_point(tmp_path):
+    """--head/--ema/--task-loss-norm reach the checkpoint (config and train_args), which exports."""
+    from tenet.codegen.instantiate import instantiate, load
+
+    out = tmp_path / "forms.safetensors"
+    argv = [*TINY, "--steps", "50", "--head", "lowrank", "--head-rank", "8", "--ema", "0.99",
+            "--task-loss-norm", "running", "--out", str(out)]
+    assert run(train_main, argv) == 0
+    with safe_open(str(out), framework="np") as f:
+        config = json.loads(f.metadata()["tenet_config"])
+    assert config["hyper_config"]["head"] == "lowrank" and config["hyper_config"]["head_rank"] == 8
+    assert config["train_args"]["ema"] == 0.99 and config["train_args"]["task_loss_norm"] == "running"
+    assert set(config["metrics"]["task_loss_rmse"]) == {"reach-v3", "drawer-close-v3"}
+    history = config["metrics"]["history"]
+    assert history[-1]["loss/mse"] < history[0]["loss/mse"]
+    ckpt = load(out)
+    policy = instantiate(ckpt, ckpt.train_texts[0], embedding=ckpt.train_embeddings[0])
+    assert np.array_equal(policy.flat, ckpt.instantiate(ckpt.train_embeddings[:1])[0])
 
 
 def test_keep_freed_memory_is_harmless_and_says_whether_it_applied():
