@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -356,3 +358,14 @@ def test_a_short_grounded_run_lowers_both_losses_and_is_recorded(tmp_path, capsy
         eval_main(["--checkpoint", str(out), "--tasks", "reach-v3", "--episodes", "1", "--json", str(tmp_path / "e.json")])
     assert "grounding contrastive (weight 0.5, temperature 0.1)" in capsys.readouterr().err
     assert json.loads((tmp_path / "e.json").read_text())["settings"]["grounding"].startswith("contrastive")
+
+
+def test_grounding_cost_recipe_times_every_variant():
+    """The recipe behind the cost table in docs/results: one block of one step per variant."""
+    done = subprocess.run([sys.executable, "-m", "tenet.recipes.grounding_cost", "--suite", "cheetah-vel",
+                           "--quantity-dim", "0", "--tasks-per-step", "2", "--batch-per-task", "8", "--block", "1",
+                           "--rounds", "1"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    rows = [line for line in done.stdout.splitlines() if line.startswith("| ") and "ms per step" not in line]
+    assert [r.split("|")[1].strip() for r in rows] == ["none", "mse", "contrastive"]
+    assert all(float(r.split("|")[3]) > 0 for r in rows)
