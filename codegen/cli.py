@@ -18,7 +18,7 @@ import numpy as np
 
 from tenet.cli import limit_threads, options, printable, run_main, undecodable, warn
 from tenet.cli.options import option
-from tenet.codegen.emit_c import bank_weight_bytes, check_name, render_bank, render_header
+from tenet.codegen.emit_c import MCU_LAYOUTS, bank_weight_bytes, check_mcu_layout, check_name, render_bank, render_header
 from tenet.codegen.quantize import QuantizedPolicy, quantize_supplied
 from tenet.codegen.sentence import EXTRAPOLATION_COSINE, check_distinct, normalise_sentence
 from tenet.errors import TenetError
@@ -44,6 +44,10 @@ class ExportOptions:
     calibration: str | None = option(
         None, "int8: observations (n, obs_dim) to calibrate the activation scales on, instead of the instructed "
               "task's expert states from the local dataset", metavar="OBS.npy")
+    mcu_layout: str = option(
+        "size", "int8 weight layout: size (int8 weights, every target's fast paths) or speed (pre-widened to "
+                "int16 for the Cortex-M DSP loop: one more flash byte per weight, ~30% fewer instructions on "
+                "Cortex-M4/M7/M33; other targets then take a portable loop) (default size)", choices=MCU_LAYOUTS)
     name: str = option("tenet_policy", "C prefix: NAME_act(), NAME_OBS_DIM, ... (default tenet_policy)")
     format: str | None = option(None, "output format (default: from the -o suffix)", choices=FORMATS)
     quiet: bool = option(False, "print only warnings and errors", flags=("-q", "--quiet"), action="store_true")
@@ -140,6 +144,7 @@ def export(argv: list[str] | None = None) -> int:
         raise TenetError("ONNX export takes one sentence (policy banks are C headers: use a .h output)")
     if args.calibration is not None and args.precision != "int8":
         raise TenetError("--calibration is for --precision int8 only")
+    check_mcu_layout(args.mcu_layout, args.precision)
     calibration = load_calibration(args.calibration)
     command = shlex.join([PROG, *(argv if argv is not None else sys.argv[1:])])
 
@@ -157,12 +162,12 @@ def export(argv: list[str] | None = None) -> int:
             notes = [q.calibration for q in units]
         if bank:
             text = render_bank(units, name=name, filename=output.name, command=command,
-                                      precision=args.precision)
+                               precision=args.precision, mcu_layout=args.mcu_layout)
         else:
             text = render_header(units[0], name=name, filename=output.name, command=command,
-                                        precision=args.precision)
+                                 precision=args.precision, mcu_layout=args.mcu_layout)
         data = text.encode("utf-8")
-        nbytes = bank_weight_bytes(policies, args.precision)
+        nbytes = bank_weight_bytes(policies, args.precision, args.mcu_layout)
     else:
         data = onnx_bytes(policies[0], command=command)
         nbytes = 4 * policies[0].param_count

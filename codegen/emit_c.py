@@ -33,10 +33,14 @@ from tenet.suites import suite_class
 if TYPE_CHECKING:  # for annotations only: instantiate imports torch, rendering needs numpy alone
     from tenet.codegen.instantiate import ConcretePolicy
 
-GENERATOR_VERSION = "3"  # bump when the emitted C changes for the same inputs
+GENERATOR_VERSION = "4"  # bump when the emitted C changes for the same inputs
 DEFAULT_NAME = "tenet_policy"
 ALIGN = 64  # bytes: a cache line, and enough for AVX-512 loads
 VALUES_PER_LINE = 8
+# int8 weight layouts (--mcu-layout): "size" the INTERLEAVED LAYOUT of int8 weights every kernel
+# path reads; "speed" the W16 LAYOUT (runtime_c/tenet_s8.h), the same values widened to int16 so
+# the Cortex-M DSP loop feeds SMLAD without sign extension (twice the weight flash)
+MCU_LAYOUTS = ("size", "speed")
 
 _C_KEYWORDS = frozenset(
     "auto break case char const continue default do double else enum extern float for goto if "
@@ -296,27 +300,45 @@ def as_quantized(policy: ConcretePolicy | QuantizedPolicy, calibration: np.ndarr
     return quantize.quantize_supplied(policy, calibration)
 
 
-def weight_bytes(policy: ConcretePolicy, precision: str = "f32") -> int:
-    """Bytes of weights the header stores for this precision (f32: 4 per parameter)."""
+def weight_bytes(policy: ConcretePolicy, precision: str = "f32", mcu_layout: str = "size") -> int:
+    """Bytes of weights the header stores for this precision (f32: 4 per parameter; int8 with
+    --mcu-layout speed: one more byte per stored weight)."""
     if precision == "f32":
         return 4 * policy.param_count
-    return quantize.weight_bytes(policy)
+    extra = 0
+    if mcu_layout == "speed":
+        sizes = [policy.spec.obs_dim, *policy.spec.hidden, policy.spec.act_dim]
+        extra = sum(sizes[k + 1] * quantize.padded(sizes[k]) for k in range(len(sizes) - 1))
+    return quantize.weight_bytes(policy) + extra
+
+
+def check_mcu_layout(mcu_layout: str, precision: str) -> str:
+    """A known --mcu-layout, and "speed" only with int8 (float32 has one layout)."""
+    if mcu_layout not in MCU_LAYOUTS:
+        raise TenetError(f"unknown --mcu-layout {mcu_layout!r} (choose from {', '.join(MCU_LAYOUTS)})")
+    if mcu_layout != "size" and precision != "int8":
+        raise TenetError("--mcu-layout speed is for --precision int8 only (float32 has one layout)")
+    return mcu_layout
 
 
 def render_header(policy: ConcretePolicy | QuantizedPolicy, *, name: str = DEFAULT_NAME, filename: str = "policy.h",
-                  command: str = "", precision: str = "f32", calibration: np.ndarray | None = None) -> str:
+                  command: str = "", precision: str = "f32", calibration: np.ndarray | None = None,
+                  mcu_layout: str = "size") -> str:
     """The header text for one concrete policy; deterministic for equal inputs.
 
     int8: `policy` a ready quantize.QuantizedPolicy, or a ConcretePolicy and `calibration` (n,
-    obs_dim) observations for the activation scales (see as_quantized)."""
+    obs_dim) observations for the activation scales (see as_quantized); `mcu_layout` one of
+    MCU_LAYOUTS."""
     check_name(name)
     if precision not in _EMITTERS:
         raise TenetError(f"unknown precision {precision!r} (choose from {', '.join(PRECISIONS)})")
+    check_mcu_layout(mcu_layout, precision)
     ctx = common_context(concrete_policy(policy), name=name, filename=filename, command=command,
                          precision=precision)
     if precision == "int8":
-        policy = as_quantized(policy, calibration)
-    ctx = _EMITTERS[precision](policy, ctx)
+        ctx = int8_context([as_quantized(policy, calibration)], ctx, mcu_layout)
+    else:
+        ctx = _EMITTERS[precision](policy, ctx)
     return _template(ctx["template_name"]).render(**ctx)
 
 
@@ -353,12 +375,14 @@ def check_bank(policies: list[ConcretePolicy | QuantizedPolicy]) -> None:
 
 
 def render_bank(policies: list[ConcretePolicy | QuantizedPolicy], *, name: str = DEFAULT_NAME, filename: str = "bank.h",
-                command: str = "", precision: str = "f32", calibrations: list | None = None) -> str:
+                command: str = "", precision: str = "f32", calibrations: list | None = None,
+                mcu_layout: str = "size") -> str:
     """One header for several sentences: one shared kernel, one weight set per sentence,
     `<name>_act_task(task, obs, act)`, `<NAME>_TASK_COUNT` and `<name>_task_sentences[]`."""
     check_name(name)
     if precision not in _EMITTERS:
         raise TenetError(f"unknown precision {precision!r} (choose from {', '.join(PRECISIONS)})")
+    check_mcu_layout(mcu_layout, precision)
     check_bank(policies)
     bases = [concrete_policy(p) for p in policies]
     ctx = common_context(bases[0], name=name, filename=filename, command=command, precision=precision)
@@ -368,7 +392,7 @@ def render_bank(policies: list[ConcretePolicy | QuantizedPolicy], *, name: str =
         cals = calibrations if calibrations is not None else [None] * len(policies)
         if len(cals) != len(policies):
             raise TenetError("one calibration set per bank sentence is needed")
-        ctx = int8_context([as_quantized(p, c) for p, c in zip(policies, cals)], ctx)
+        ctx = int8_context([as_quantized(p, c) for p, c in zip(policies, cals)], ctx, mcu_layout)
     else:
         ctx = _bank_context_f32(bases, ctx)
     return _template(ctx["template_name"]).render(**ctx)
@@ -391,8 +415,9 @@ def _bank_context_f32(policies: list[ConcretePolicy], ctx: dict) -> dict:
     return ctx
 
 
-def bank_weight_bytes(policies: list[ConcretePolicy | QuantizedPolicy], precision: str = "f32") -> int:
-    return sum(weight_bytes(concrete_policy(p), precision) for p in policies)
+def bank_weight_bytes(policies: list[ConcretePolicy | QuantizedPolicy], precision: str = "f32",
+                      mcu_layout: str = "size") -> int:
+    return sum(weight_bytes(concrete_policy(p), precision, mcu_layout) for p in policies)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -414,12 +439,29 @@ def _c_int(v: int, suffix: str) -> str:
     return f"{v}{suffix}"
 
 
-def task_context(q: quantize.QuantizedPolicy, index: int) -> dict:
+def w16_layout(w: np.ndarray) -> np.ndarray:
+    """(n_out, row) int8 weights -> the flat int16 W16 LAYOUT (runtime_c/tenet_s8.h, --mcu-layout
+    speed): blocks of 4 consecutive outputs (the last one shorter), within a block per group g of
+    4 inputs per output the halfwords W[4g], W[4g+2], W[4g+1], W[4g+3] (the SMLAD pairs of the
+    packed inputs (x0, x2) and (x1, x3))."""
+    n_out, row = w.shape
+    blocks = []
+    for first in range(0, n_out, 4):
+        block = w[first:first + 4].astype(np.int16)  # (nb, row)
+        groups = block.reshape(block.shape[0], row // quantize.ROW_ALIGN, quantize.ROW_ALIGN)[:, :, [0, 2, 1, 3]]
+        blocks.append(groups.transpose(1, 0, 2).reshape(-1))  # (row/4, nb, 4)
+    return np.concatenate(blocks)
+
+
+def task_context(q: quantize.QuantizedPolicy, index: int, mcu_layout: str = "size") -> dict:
     """Per-policy (per bank entry) literals and comment lines for policy_int8.h.j2."""
     layers = []
     for k, l in enumerate(q.layers):
-        d = {"weights": c_int_array(quantize.interleaved(l.w), row=quantize.ROW_ALIGN * l.n_out, row_label="group"),
-             "bias": c_int_array(l.b, per_line=8)}
+        if mcu_layout == "speed":
+            weights = c_int_array(w16_layout(l.w), row=4 * l.row, row_label="block")
+        else:
+            weights = c_int_array(quantize.interleaved(l.w), row=quantize.ROW_ALIGN * l.n_out, row_label="group")
+        d = {"weights": weights, "bias": c_int_array(l.b, per_line=8)}
         if l.relu:
             d["mult"] = c_int_array(l.mult, per_line=8)
             d["shift"] = c_int_array(l.shift, per_line=16, suffix="u")
@@ -440,13 +482,14 @@ def task_context(q: quantize.QuantizedPolicy, index: int) -> dict:
     }
 
 
-def int8_context(qs: list[quantize.QuantizedPolicy], ctx: dict) -> dict:
+def int8_context(qs: list[quantize.QuantizedPolicy], ctx: dict, mcu_layout: str = "size") -> dict:
     """Shared part of the single-policy and bank int8 headers."""
     first = qs[0]
     for layer, ql in zip(ctx["layers"], first.layers):
         layer["row"] = ql.row
         layer["in_row_pad"] = ql.row - ql.n_in
-    wbytes = sum(q.weight_bytes for q in qs)
+    speed = mcu_layout == "speed"
+    wbytes = sum(q.weight_bytes + (sum(l.n_out * l.row for l in q.layers) if speed else 0) for q in qs)
     normaliser_bytes = 4 * first.in_mean.shape[0]
     max_row = max(l.row for l in first.layers)
     int8_stack = sum(l.row for l in first.layers)
@@ -458,7 +501,10 @@ def int8_context(qs: list[quantize.QuantizedPolicy], ctx: dict) -> dict:
         pad_needed=any(l["in_row_pad"] for l in ctx["layers"]),
         weight_bytes_one=first.weight_bytes,
         obs_mean=c_array(first.in_mean),
-        tasks=[task_context(q, i) for i, q in enumerate(qs)],
+        tasks=[task_context(q, i, mcu_layout) for i, q in enumerate(qs)],
+        mcu_layout=mcu_layout,
+        wtype="int16_t" if speed else "int8_t",
+        wsuffix="w16" if speed else "",
         scratch_words=max_row // 2,
         stack_bytes=int8_stack,
         stack_dsp_bytes=int8_stack + 4 * (max_row // 2),

@@ -104,14 +104,17 @@ class Build:
     bench_runs: int
     nm: str
     min_elf: str = ""  # the no-libc check image (Cortex-M only), "" where the target has none
+    kernel_elfs: dict[str, str] = dataclasses.field(default_factory=dict)  # "s8"/"f32" -> kernel test image
 
 
-def build(fw_dir: str, target: str, build_dir: str, gen_dir: str, bench_runs: int = 16) -> Build:
-    """cmake configure + build (-j1) of one target of `fw_dir` against ready generated headers."""
+def build(fw_dir: str, target: str, build_dir: str, gen_dir: str, bench_runs: int = 16,
+          kernel_tests: bool = False) -> Build:
+    """cmake configure + build (-j1) of one target of `fw_dir` against ready generated headers;
+    kernel_tests: also runtime_c's kernel unit tests as images (Build.kernel_elfs)."""
     toolchain = os.path.join(fw_dir, target, "toolchain.cmake")
     configure = ["cmake", "-S", fw_dir, "-B", build_dir, f"-DCMAKE_TOOLCHAIN_FILE={toolchain}",
                  f"-DTENET_DATA_DIR={os.path.abspath(gen_dir)}", f"-DTENET_FW_BENCH_RUNS={bench_runs}",
-                 "-DCMAKE_BUILD_TYPE="]
+                 f"-DTENET_FW_KERNEL_TESTS={'ON' if kernel_tests else 'OFF'}", "-DCMAKE_BUILD_TYPE="]
     for cmd in (configure, ["cmake", "--build", build_dir, "-j1"]):
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode != 0:
@@ -121,7 +124,7 @@ def build(fw_dir: str, target: str, build_dir: str, gen_dir: str, bench_runs: in
         info = json.load(handle)
     nm = _cache_value(build_dir, "CMAKE_NM") or "nm"
     return Build(target, build_dir, info["qemu"], info["fw_elf"], info["bench_elf"], info["bench_runs"], nm,
-                 info.get("min_elf", ""))
+                 info.get("min_elf", ""), info.get("kernel_elfs", {}))
 
 
 def _cache_value(build_dir: str, key: str) -> str | None:
@@ -145,8 +148,8 @@ def run_qemu(qemu: list[str], elf: str, icount: bool = False, timeout: float = Q
     cmd = list(qemu[:-1]) + (["-icount", "shift=0"] if icount else []) + [qemu[-1], elf]
     start = time.perf_counter()
     try:
-        done = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                              timeout=timeout, stdin=subprocess.DEVNULL)
+        done = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, errors="replace",
+                              timeout=timeout, stdin=subprocess.DEVNULL)  # a program may print any bytes
     except subprocess.TimeoutExpired as exc:
         out = exc.stdout.decode(errors="replace") if isinstance(exc.stdout, bytes) else (exc.stdout or "")
         return Run(None, out + f"\n(timed out after {timeout:.0f} s)", time.perf_counter() - start)

@@ -74,6 +74,23 @@ if(CMAKE_SYSTEM_PROCESSOR STREQUAL "arm")
   set(TENET_FW_MIN_ELF "$<TARGET_FILE:tenet_min>")
 endif()
 
+# runtime_c's kernel unit tests as images (-DTENET_FW_KERNEL_TESTS=ON; tests/test_mcu_kernels.py):
+# the same sources ctest runs on the host, so the DSP and FPU paths are checked on the instructions
+# themselves; each prints its checks, the PASSED line (with the int8 path) and its digest.
+option(TENET_FW_KERNEL_TESTS "also build runtime_c/tests/test_kernels_{s8,f32}.c as images" OFF)
+set(TENET_FW_KERNEL_JSON "")
+if(TENET_FW_KERNEL_TESTS)
+  get_filename_component(TENET_RUNTIME_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../runtime_c" ABSOLUTE)
+  foreach(kind s8 f32)
+    tenet_firmware(tenet_kernels_${kind} ${TENET_RUNTIME_DIR}/tests/test_kernels_${kind}.c common/kernel_test_main.c)
+    target_include_directories(tenet_kernels_${kind} PRIVATE ${TENET_RUNTIME_DIR})
+    set_source_files_properties(${TENET_RUNTIME_DIR}/tests/test_kernels_${kind}.c PROPERTIES
+                                COMPILE_DEFINITIONS main=tenet_kernel_main)
+    string(APPEND TENET_FW_KERNEL_JSON "\"${kind}\": \"$<TARGET_FILE:tenet_kernels_${kind}>\", ")
+  endforeach()
+  string(REGEX REPLACE ", $" "" TENET_FW_KERNEL_JSON "${TENET_FW_KERNEL_JSON}")
+endif()
+
 add_custom_target(run COMMAND ${TENET_FW_QEMU} $<TARGET_FILE:tenet_fw> DEPENDS tenet_fw USES_TERMINAL)
 
 # What the Python driver (tenet.codegen.mcu) needs to run and measure the images.
@@ -84,6 +101,7 @@ file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/tenet_fw_target.json CONTENT "{
   \"fw_elf\": \"$<TARGET_FILE:tenet_fw>\",
   \"bench_elf\": \"$<TARGET_FILE:tenet_bench>\",
   \"min_elf\": \"${TENET_FW_MIN_ELF}\",
+  \"kernel_elfs\": {${TENET_FW_KERNEL_JSON}},
   \"gen_dir\": \"${TENET_GEN_DIR}\",
   \"bench_runs\": ${TENET_FW_BENCH_RUNS}
 }

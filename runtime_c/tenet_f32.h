@@ -29,13 +29,24 @@
  *   gcc/clang with __AVX__ (AVX/AVX2, no AVX-512): the same, up to 8 vectors of 8 (ymm);
  *   gcc/clang with __SSE2__ (x86 without AVX) or on AArch64: up to 8 vectors of 4 floats;
  *       TENET_F32_MAX_NV (1, 2, 4, 8 or 16) caps the vectors per block (a tuning knob);
+ *   gcc/clang on Cortex-M with a single-precision FPU (__ARM_ARCH_PROFILE 'M' and __ARM_FP & 4:
+ *       M4F, M7, M33, M55), optimising: blocks of 16 (then 8, 4) outputs held in s-registers for
+ *       the whole input loop, each step one VMLA.F32 (inline assembly), which rounds the product
+ *       before the addition (a chained multiply-accumulate, FPMul then FPAdd in the Armv7-M and
+ *       Armv8-M pseudocode: not the fused VFMA), so exactly acc = acc + x * w; the weights come
+ *       8 at a time by VLDM into s16-s23. Per input and 16 outputs: 3 loads and 16 VMLA where the
+ *       portable loop spends a load, a store, VMUL and VADD per output (309K -> 65K
+ *       instructions per MT50 policy call on Cortex-M4F under QEMU, docs/results/firmware.md);
+ *       the 1-3 outputs left over take the portable loop. Stack: 32 bytes (s16-s23 saved);
  *   TENET_F32_PORTABLE defined (in a generated header: <NAME>_P_F32_PORTABLE), -O0, or any other
- *       target (Cortex-M, RISC-V, 32-bit ARM, ...): the portable loop, one weight row per input
- *       across all outputs, which compilers vectorise where the target has SIMD.
+ *       target (Cortex-M without an FPU, RISC-V, 32-bit A-profile ARM, ...): the portable loop,
+ *       one weight row per input across all outputs, which compilers vectorise where the target
+ *       has SIMD.
  *   Every path computes each output as b[o] + x[0]*w[0,o] + x[1]*w[1,o] + ... with one float32
- *   rounding per product and per sum, inputs ascending: the SIMD paths only run several outputs
- *   side by side (the last outputs, fewer than 4, in a zero-padded 4-vector). The SIMD paths
- *   keep their accumulators in registers at -O2/-O3/-Os (gcc -O1 spills them: up to 1 KB).
+ *   rounding per product and per sum, inputs ascending: the SIMD and FPU-register paths only run
+ *   several outputs side by side (the last outputs, fewer than 4, in a zero-padded 4-vector).
+ *   The SIMD paths keep their accumulators in registers at -O2/-O3/-Os (gcc -O1 spills them: up
+ *   to 1 KB).
  */
 #ifndef TENET_F32_H
 #define TENET_F32_H
@@ -148,6 +159,159 @@ static inline void tenet_dense_f32_cols(const float *TENET_RESTRICT x, size_t n_
 #endif
 #if !defined(TENET_F32_VW)
 #define TENET_F32_VW 0 /* portable loop only */
+#endif
+
+/* Cortex-M with a single-precision FPU (M4F, M7, M33, M55...; gcc/clang, optimising): blocks of
+ * outputs held in FPU registers across the whole input loop, each step one VMLA (BUILD-TIME
+ * PATHS above). */
+#if !TENET_F32_VW && !defined(TENET_F32_PORTABLE) && (defined(__GNUC__) || defined(__clang__)) && \
+    defined(__OPTIMIZE__) && defined(__ARM_ARCH_PROFILE) && defined(__ARM_FP)
+#if __ARM_ARCH_PROFILE == 'M' && (__ARM_FP & 4)
+#define TENET_F32_VFP 1
+#endif
+#endif
+#if !defined(TENET_F32_VFP)
+#define TENET_F32_VFP 0
+#endif
+
+#if TENET_F32_VFP
+/* VMLA.F32: acc + x * w with the product ROUNDED before the addition (a chained, not fused,
+ * multiply-accumulate: the Armv7-M and Armv8-M manuals define it as FPMul then FPAdd), so
+ * exactly the reference's acc = acc + x * w in one instruction instead of VMUL + VADD. gcc 12
+ * never emits it (-ffp-contract=off: VMUL + VADD; =fast: the fused VFMA), hence the asm;
+ * volatile keeps the loads and multiply-accumulates in the written order, so the register
+ * blocks below do not get copied around. */
+static inline __attribute__((always_inline)) float tenet_f32_vmla(float acc, float x, float w)
+{
+    __asm__ __volatile__("vmla.f32 %0, %1, %2" : "+t"(acc) : "t"(x), "t"(w));
+    return acc;
+}
+
+/* Eight weights p[0..7] into w0..w7, the variables bound to s16-s23, with one VLDM (gcc -O2
+ * emits eight VLDRs for eight float loads); the _INC form also advances p by 8. */
+#define TENET_F32_VLDM8(p, w0, w1, w2, w3, w4, w5, w6, w7) \
+    __asm__ __volatile__("vldmia %8, {s16-s23}" \
+            : "=t"(w0), "=t"(w1), "=t"(w2), "=t"(w3), "=t"(w4), "=t"(w5), "=t"(w6), "=t"(w7) \
+            : "r"(p), "m"(*(const float (*)[8])(p)))
+#define TENET_F32_VLDM8_INC(p, w0, w1, w2, w3, w4, w5, w6, w7) \
+    __asm__ __volatile__("vldmia %8!, {s16-s23}" \
+            : "=t"(w0), "=t"(w1), "=t"(w2), "=t"(w3), "=t"(w4), "=t"(w5), "=t"(w6), "=t"(w7), "+r"(p) \
+            : "m"(*(const float (*)[8])(p)))
+
+/* The outputs [o, o + 16), their sums in 16 registers over all inputs (16 accumulators, the
+ * input and 8 weights of the 32 s-registers; the row is read in two halves): lane by lane
+ * acc = acc + x[i] * w[i * n_out + o + k], i ascending, the reference's arithmetic. Written
+ * out by hand: gcc -O2 keeps an accumulator array in memory. Per input 1 + 2 loads, 16 VMLA. */
+static inline __attribute__((always_inline)) void tenet_dense_f32_vfp16(const float *TENET_RESTRICT x, size_t n_in,
+                                                                       const float *TENET_RESTRICT w,
+                                                                       const float *TENET_RESTRICT b, size_t n_out,
+                                                                       size_t o, float *TENET_RESTRICT y)
+{
+    TENET_FP_CONTRACT_OFF
+    float a0 = b[o], a1 = b[o + 1], a2 = b[o + 2], a3 = b[o + 3];
+    float a4 = b[o + 4], a5 = b[o + 5], a6 = b[o + 6], a7 = b[o + 7];
+    float a8 = b[o + 8], a9 = b[o + 9], a10 = b[o + 10], a11 = b[o + 11];
+    float a12 = b[o + 12], a13 = b[o + 13], a14 = b[o + 14], a15 = b[o + 15];
+    const float *row = w + o;
+    size_t i;
+    for (i = 0; i < n_in; ++i, row += n_out - 8) {
+        const float xi = x[i];
+        register float w0 __asm__("s16"), w1 __asm__("s17"), w2 __asm__("s18"), w3 __asm__("s19");
+        register float w4 __asm__("s20"), w5 __asm__("s21"), w6 __asm__("s22"), w7 __asm__("s23");
+        TENET_F32_VLDM8_INC(row, w0, w1, w2, w3, w4, w5, w6, w7);
+        a0 = tenet_f32_vmla(a0, xi, w0);
+        a1 = tenet_f32_vmla(a1, xi, w1);
+        a2 = tenet_f32_vmla(a2, xi, w2);
+        a3 = tenet_f32_vmla(a3, xi, w3);
+        a4 = tenet_f32_vmla(a4, xi, w4);
+        a5 = tenet_f32_vmla(a5, xi, w5);
+        a6 = tenet_f32_vmla(a6, xi, w6);
+        a7 = tenet_f32_vmla(a7, xi, w7);
+        TENET_F32_VLDM8(row, w0, w1, w2, w3, w4, w5, w6, w7);
+        a8 = tenet_f32_vmla(a8, xi, w0);
+        a9 = tenet_f32_vmla(a9, xi, w1);
+        a10 = tenet_f32_vmla(a10, xi, w2);
+        a11 = tenet_f32_vmla(a11, xi, w3);
+        a12 = tenet_f32_vmla(a12, xi, w4);
+        a13 = tenet_f32_vmla(a13, xi, w5);
+        a14 = tenet_f32_vmla(a14, xi, w6);
+        a15 = tenet_f32_vmla(a15, xi, w7);
+    }
+    y[o] = a0;
+    y[o + 1] = a1;
+    y[o + 2] = a2;
+    y[o + 3] = a3;
+    y[o + 4] = a4;
+    y[o + 5] = a5;
+    y[o + 6] = a6;
+    y[o + 7] = a7;
+    y[o + 8] = a8;
+    y[o + 9] = a9;
+    y[o + 10] = a10;
+    y[o + 11] = a11;
+    y[o + 12] = a12;
+    y[o + 13] = a13;
+    y[o + 14] = a14;
+    y[o + 15] = a15;
+}
+
+/* The same for the outputs [o, o + 8). */
+static inline __attribute__((always_inline)) void tenet_dense_f32_vfp8(const float *TENET_RESTRICT x, size_t n_in,
+                                                                      const float *TENET_RESTRICT w,
+                                                                      const float *TENET_RESTRICT b, size_t n_out,
+                                                                      size_t o, float *TENET_RESTRICT y)
+{
+    TENET_FP_CONTRACT_OFF
+    float a0 = b[o], a1 = b[o + 1], a2 = b[o + 2], a3 = b[o + 3];
+    float a4 = b[o + 4], a5 = b[o + 5], a6 = b[o + 6], a7 = b[o + 7];
+    const float *TENET_RESTRICT row = w + o;
+    size_t i;
+    for (i = 0; i < n_in; ++i, row += n_out) {
+        const float xi = x[i];
+        register float w0 __asm__("s16"), w1 __asm__("s17"), w2 __asm__("s18"), w3 __asm__("s19");
+        register float w4 __asm__("s20"), w5 __asm__("s21"), w6 __asm__("s22"), w7 __asm__("s23");
+        TENET_F32_VLDM8(row, w0, w1, w2, w3, w4, w5, w6, w7);
+        a0 = tenet_f32_vmla(a0, xi, w0);
+        a1 = tenet_f32_vmla(a1, xi, w1);
+        a2 = tenet_f32_vmla(a2, xi, w2);
+        a3 = tenet_f32_vmla(a3, xi, w3);
+        a4 = tenet_f32_vmla(a4, xi, w4);
+        a5 = tenet_f32_vmla(a5, xi, w5);
+        a6 = tenet_f32_vmla(a6, xi, w6);
+        a7 = tenet_f32_vmla(a7, xi, w7);
+    }
+    y[o] = a0;
+    y[o + 1] = a1;
+    y[o + 2] = a2;
+    y[o + 3] = a3;
+    y[o + 4] = a4;
+    y[o + 5] = a5;
+    y[o + 6] = a6;
+    y[o + 7] = a7;
+}
+
+/* The same for the outputs [o, o + 4). */
+static inline __attribute__((always_inline)) void tenet_dense_f32_vfp4(const float *TENET_RESTRICT x, size_t n_in,
+                                                                      const float *TENET_RESTRICT w,
+                                                                      const float *TENET_RESTRICT b, size_t n_out,
+                                                                      size_t o, float *TENET_RESTRICT y)
+{
+    TENET_FP_CONTRACT_OFF
+    float a0 = b[o], a1 = b[o + 1], a2 = b[o + 2], a3 = b[o + 3];
+    const float *TENET_RESTRICT row = w + o;
+    size_t i;
+    for (i = 0; i < n_in; ++i, row += n_out) {
+        const float xi = x[i];
+        a0 = tenet_f32_vmla(a0, xi, row[0]);
+        a1 = tenet_f32_vmla(a1, xi, row[1]);
+        a2 = tenet_f32_vmla(a2, xi, row[2]);
+        a3 = tenet_f32_vmla(a3, xi, row[3]);
+    }
+    y[o] = a0;
+    y[o + 1] = a1;
+    y[o + 2] = a2;
+    y[o + 3] = a3;
+}
 #endif
 
 #if TENET_F32_VW
@@ -274,6 +438,20 @@ static inline void tenet_dense_f32(const float *TENET_RESTRICT x, size_t n_in,
     }
     if (o < n_out) {
         tenet_dense_f32_tail4(x, n_in, w, b, n_out, o, n_out - o, y);
+    }
+#elif TENET_F32_VFP
+    size_t o = 0;
+    for (; o + 16 <= n_out; o += 16) {
+        tenet_dense_f32_vfp16(x, n_in, w, b, n_out, o, y);
+    }
+    for (; o + 8 <= n_out; o += 8) {
+        tenet_dense_f32_vfp8(x, n_in, w, b, n_out, o, y);
+    }
+    for (; o + 4 <= n_out; o += 4) {
+        tenet_dense_f32_vfp4(x, n_in, w, b, n_out, o, y);
+    }
+    if (o < n_out) {
+        tenet_dense_f32_cols(x, n_in, w, b, n_out, o, y);
     }
 #else
     tenet_dense_f32_cols(x, n_in, w, b, n_out, 0, y);

@@ -40,10 +40,20 @@
  *   reads one word per four inputs).
  *
  * BUILD-TIME PATHS (one signature, chosen by the preprocessor, bit-identical results)
- *   __ARM_FEATURE_DSP (Cortex-M4/M7/M33 with DSP), gcc/clang, little-endian: SXTB16 + SMLAD
- *       inline assembly, two multiply-accumulates per instruction;
- *   TENET_S8_EMULATE_DSP: the same DSP loop with portable C emulations of SXTB16/SMLAD
- *       (the host test of the DSP loop);
+ *   __ARM_FEATURE_DSP (Cortex-M4/M7/M33 with DSP), gcc/clang, little-endian: single-instruction
+ *       inline assembly (SXTB16, SMLAD, LDRD, SMMUL, USAT). The inputs are packed once per layer
+ *       into SMLAD's halfword pairs; blocks of four outputs keep their sums in registers, each
+ *       pair of input words loaded once for all four, two groups of four inputs per iteration:
+ *       per 16 multiply-accumulates 3 LDRD, 8 SXTB16 and 8 SMLAD (the one-output loop: 6 loads,
+ *       8 SXTB16, 8 SMLAD per 16). The layers inline into the forward pass (constant strides).
+ *       Requantisation for shift >= 33 is SMMUL, a shift and USAT (tenet_s8_requant_dsp; the
+ *       same value as the 64-bit rule). Stack: row/2 words of packed inputs (`scratch`). With
+ *       the W16 LAYOUT (tenet-export --mcu-layout speed, twice the weight flash; see the end of
+ *       this file) the weights are SMLAD's pairs already: 5 LDRD and 8 SMLAD per 16. Measured on
+ *       the MT50 policy under QEMU (Cortex-M4F): 99K instructions per call with the one-output
+ *       loop, 66K blocked, 46K with the W16 LAYOUT (docs/results/firmware.md);
+ *   TENET_S8_EMULATE_DSP: the same DSP loops with portable C emulations of the instructions
+ *       (the host test of the DSP loops);
  *   TENET_S8_NO_DSP: force the portable loop even where the DSP extension exists;
  *   x86 with AVX-512 F/BW/VL/VNNI (gcc/clang, e.g. -march=native on Ice Lake or later, Zen 4):
  *       compiler intrinsics (<immintrin.h>, the compiler's own header, included only then):
@@ -79,6 +89,10 @@
  *   otherwise: the portable loop, tenet_dot_s8_ref per output.
  *   Every path sums the same exact integer products (int32 wrap-around of intermediate sums
  *   cancels exactly: the final sum is in range), so every path gives the same bits.
+ *   A header exported with --mcu-layout speed stores its weights in the W16 LAYOUT instead and
+ *   calls tenet_dense_relu_s8w16 / tenet_dense_out_s8w16: the DSP loop above where
+ *   __ARM_FEATURE_DSP, the portable loop on that layout everywhere else (the x86/NEON paths read
+ *   the INTERLEAVED LAYOUT only).
  */
 #ifndef TENET_S8_H
 #define TENET_S8_H
@@ -271,8 +285,22 @@ static inline int32_t tenet_dot_s8_ref(const int8_t *TENET_S8_RESTRICT x, const 
 }
 
 #if TENET_S8_DSP == 1
-/* Cortex-M DSP extension. SXTB16: sign-extend bytes 0 and 2 to two halfwords; with ROR #8,
- * bytes 1 and 3. SMLAD: acc + lo(a)*lo(b) + hi(a)*hi(b). */
+/* Cortex-M builds inline the layers into the forward pass, so row and n_out are constants
+ * there: the weight strides become immediate offsets and the registers stay free for the
+ * accumulators (gcc -O2 otherwise keeps one out-of-line copy of a layer and spills). */
+#define TENET_S8_DSP_INLINE __attribute__((always_inline))
+#else
+#define TENET_S8_DSP_INLINE
+#endif
+
+#if TENET_S8_DSP == 1
+/* Cortex-M DSP extension, one instruction each. SXTB16: sign-extend bytes 0 and 2 to two
+ * halfwords; with ROR #8, bytes 1 and 3. SMLAD: acc + lo(a)*lo(b) + hi(a)*hi(b) (wraps modulo
+ * 2^32). SMMUL: the high word of the 64-bit product. USAT #7 (ASR #1): clamp(v >> 1, 0, 127).
+ * LDRD: two words; in assembly because gcc splits word loads from C into single LDRs when it
+ * cannot prove the pair aligned, and reorders them into spills. The "m" operands tell the
+ * compiler which bytes each load reads (as char: no aliasing assumption); every address is
+ * word-aligned (the arrays are 64-byte aligned, offsets multiples of 4), which LDRD needs. */
 static inline uint32_t tenet_s8_sxtb16(uint32_t v)
 {
     uint32_t r;
@@ -291,6 +319,33 @@ static inline int32_t tenet_s8_smlad(uint32_t a, uint32_t b, int32_t acc)
     __asm__("smlad %0, %1, %2, %3" : "=r"(r) : "r"(a), "r"(b), "r"(acc));
     return r;
 }
+static inline uint32_t tenet_s8_mulhi(int32_t a, int32_t b) /* floor(a * b / 2^32) for a, b > 0 */
+{
+    uint32_t r;
+    __asm__("smmul %0, %1, %2" : "=r"(r) : "r"(a), "r"(b));
+    return r;
+}
+static inline uint32_t tenet_s8_usat7_half(uint32_t v) /* min(127, v >> 1) for v < 2^31 */
+{
+    uint32_t r;
+    __asm__("usat %0, #7, %1, asr #1" : "=r"(r) : "r"(v));
+    return r;
+}
+#if defined(__thumb2__) /* Thumb-2 LDRD takes any two registers (A32 needs an even/odd pair) */
+#define TENET_S8_LDRD_ASM 1
+static inline void tenet_s8_ld2(const uint8_t *p, uint32_t *w0, uint32_t *w1) /* the words at p, p + 4 */
+{
+    __asm__("ldrd %0, %1, [%2]" : "=r"(*w0), "=r"(*w1) : "r"(p), "m"(*(const uint8_t (*)[8])p));
+}
+static inline void tenet_s8_ld2_8(const uint8_t *p, uint32_t *w0, uint32_t *w1) /* the words at p + 8, p + 12 */
+{
+    __asm__("ldrd %0, %1, [%2, #8]" : "=r"(*w0), "=r"(*w1) : "r"(p), "m"(*(const uint8_t (*)[16])p));
+}
+static inline void tenet_s8_ld2_inc(const uint8_t **p, uint32_t *w0, uint32_t *w1) /* at *p, then *p += 8 */
+{
+    __asm__("ldrd %0, %1, [%2], #8" : "=r"(*w0), "=r"(*w1), "+r"(*p) : "m"(*(const uint8_t (*)[8])*p));
+}
+#endif
 #elif TENET_S8_DSP == 2
 /* Portable emulations with the instructions' exact semantics (32-bit wrap-around sums). */
 static inline uint32_t tenet_s8_sext8(uint32_t byte) /* 0..255 -> the int8 value as uint16 bits */
@@ -316,19 +371,47 @@ static inline int32_t tenet_s8_smlad(uint32_t a, uint32_t b, int32_t acc)
     const uint32_t sum = (uint32_t)acc + lo + hi;
     return sum <= 0x7fffffffu ? (int32_t)sum : -(int32_t)(0xffffffffu - sum) - 1;
 }
+static inline uint32_t tenet_s8_mulhi(int32_t a, int32_t b)
+{
+    return (uint32_t)(((uint64_t)(uint32_t)a * (uint32_t)b) >> 32);
+}
+static inline uint32_t tenet_s8_usat7_half(uint32_t v)
+{
+    return v >> 1 > 127u ? 127u : v >> 1;
+}
+#endif
+
+#if TENET_S8_DSP && !defined(TENET_S8_LDRD_ASM) /* the emulation, and 32-bit A-profile cores in A32 code */
+static inline void tenet_s8_ld2(const uint8_t *p, uint32_t *w0, uint32_t *w1)
+{
+    __builtin_memcpy(w0, p, 4);
+    __builtin_memcpy(w1, p + 4, 4);
+}
+static inline void tenet_s8_ld2_8(const uint8_t *p, uint32_t *w0, uint32_t *w1)
+{
+    tenet_s8_ld2(p + 8, w0, w1);
+}
+static inline void tenet_s8_ld2_inc(const uint8_t **p, uint32_t *w0, uint32_t *w1)
+{
+    tenet_s8_ld2(*p, w0, w1);
+    *p += 8;
+}
 #endif
 
 #if TENET_S8_DSP
 /* x (row int8, row % 4 == 0) -> row/2 words for SMLAD: per group of four inputs x0..x3 the
- * words (x0 | x2 << 16) and (x1 | x3 << 16), which pair with SXTB16(w) = (w0, w2) and
- * SXTB16(w ROR 8) = (w1, w3) of the weight word w0..w3 (little-endian). */
+ * words (x0 | x2 << 16) and (x1 | x3 << 16), i.e. SXTB16 and SXTB16 ROR 8 of the input word.
+ * They pair with SXTB16(w) = (w0, w2) and SXTB16(w ROR 8) = (w1, w3) of a weight word w0..w3
+ * (little-endian), and with the two weight words of an output in the W16 LAYOUT. */
 static inline void tenet_s8_pack_pairs(const int8_t *TENET_S8_RESTRICT x, size_t row,
                                        uint32_t *TENET_S8_RESTRICT xw)
 {
     size_t g;
+    uint32_t v;
     for (g = 0; g < row; g += 4) {
-        xw[g / 2] = ((uint32_t)(uint16_t)(int16_t)x[g]) | ((uint32_t)(uint16_t)(int16_t)x[g + 2] << 16);
-        xw[g / 2 + 1] = ((uint32_t)(uint16_t)(int16_t)x[g + 1]) | ((uint32_t)(uint16_t)(int16_t)x[g + 3] << 16);
+        __builtin_memcpy(&v, x + g, 4);
+        xw[g / 2] = tenet_s8_sxtb16(v);
+        xw[g / 2 + 1] = tenet_s8_sxtb16_ror8(v);
     }
 }
 
@@ -354,6 +437,116 @@ static inline int32_t tenet_dot_s8_dsp(const uint32_t *TENET_S8_RESTRICT xw, con
         acc = tenet_s8_smlad(xw[1], tenet_s8_sxtb16_ror8(w0), acc);
     }
     return acc;
+}
+
+/* Four multiply-accumulates of one weight word w0..w3 with the packed inputs x0 = (x0, x2),
+ * x1 = (x1, x3): SXTB16, SMLAD, SXTB16 ROR 8, SMLAD. */
+#define TENET_S8_DSP_MAC4(x0, x1, w, acc) \
+    acc = tenet_s8_smlad(x1, tenet_s8_sxtb16_ror8(w), tenet_s8_smlad(x0, tenet_s8_sxtb16(w), acc))
+
+/* One group of four inputs for four outputs, INTERLEAVED LAYOUT (16 contiguous bytes at p):
+ * 3 LDRD (inputs, then two words at a time), 8 SXTB16, 8 SMLAD for 16 multiply-accumulates. */
+#define TENET_S8_DSP_GROUP4(xp, p, a0, a1, a2, a3) \
+    do { \
+        uint32_t x0_, x1_, w0_, w1_; \
+        tenet_s8_ld2_inc(&(xp), &x0_, &x1_); \
+        tenet_s8_ld2(p, &w0_, &w1_); \
+        TENET_S8_DSP_MAC4(x0_, x1_, w0_, a0); \
+        TENET_S8_DSP_MAC4(x0_, x1_, w1_, a1); \
+        tenet_s8_ld2_8(p, &w0_, &w1_); \
+        TENET_S8_DSP_MAC4(x0_, x1_, w0_, a2); \
+        TENET_S8_DSP_MAC4(x0_, x1_, w1_, a3); \
+    } while (0)
+
+/* Register blocking, INTERLEAVED LAYOUT: a[k] += sum_i x[i] W[o + k][i] for the four
+ * consecutive outputs whose weight words start at p = w + 4 o, groups gstep = 4 * n_out bytes
+ * apart; xw = the packed inputs. Each pair of input words is loaded once for all four outputs,
+ * two groups per iteration (the one-output loop reads 6 words per 8 multiply-accumulates). */
+static inline TENET_S8_DSP_INLINE void tenet_s8_dsp_sums4(const uint32_t *xw, size_t row, const int8_t *w,
+                                                         size_t gstep, int32_t *TENET_S8_RESTRICT a)
+{
+    int32_t a0 = a[0], a1 = a[1], a2 = a[2], a3 = a[3];
+    const uint8_t *xp = (const uint8_t *)xw, *p = (const uint8_t *)w;
+    const uint8_t *const end = xp + row / 8u * 16u; /* 16 bytes of packed inputs per 8 inputs */
+    for (; xp != end; p += 2u * gstep) {
+        TENET_S8_DSP_GROUP4(xp, p, a0, a1, a2, a3);
+        TENET_S8_DSP_GROUP4(xp, p + gstep, a0, a1, a2, a3);
+    }
+    if (row % 8u) { /* row % 8 == 4: one group left */
+        TENET_S8_DSP_GROUP4(xp, p, a0, a1, a2, a3);
+    }
+    a[0] = a0;
+    a[1] = a1;
+    a[2] = a2;
+    a[3] = a3;
+}
+
+/* One group for a full block of four outputs in the W16 LAYOUT (32 contiguous bytes at q): the
+ * weights are the halfword pairs SMLAD takes, so 5 LDRD and 8 SMLAD for 16 multiply-accumulates. */
+#define TENET_S8_W16_GROUP4(xp, q, a0, a1, a2, a3) \
+    do { \
+        uint32_t x0_, x1_, w0_, w1_; \
+        tenet_s8_ld2_inc(&(xp), &x0_, &x1_); \
+        tenet_s8_ld2_inc(&(q), &w0_, &w1_); \
+        a0 = tenet_s8_smlad(x1_, w1_, tenet_s8_smlad(x0_, w0_, a0)); \
+        tenet_s8_ld2_inc(&(q), &w0_, &w1_); \
+        a1 = tenet_s8_smlad(x1_, w1_, tenet_s8_smlad(x0_, w0_, a1)); \
+        tenet_s8_ld2_inc(&(q), &w0_, &w1_); \
+        a2 = tenet_s8_smlad(x1_, w1_, tenet_s8_smlad(x0_, w0_, a2)); \
+        tenet_s8_ld2_inc(&(q), &w0_, &w1_); \
+        a3 = tenet_s8_smlad(x1_, w1_, tenet_s8_smlad(x0_, w0_, a3)); \
+    } while (0)
+
+/* The same as tenet_s8_dsp_sums4 for a full block of four outputs in the W16 LAYOUT whose
+ * weights start at q: one sequential stream of weights, two groups per iteration. */
+static inline TENET_S8_DSP_INLINE void tenet_s8_w16_sums4(const uint32_t *xw, size_t row, const int16_t *w,
+                                                         int32_t *TENET_S8_RESTRICT a)
+{
+    int32_t a0 = a[0], a1 = a[1], a2 = a[2], a3 = a[3];
+    const uint8_t *xp = (const uint8_t *)xw, *q = (const uint8_t *)w;
+    const uint8_t *const end = xp + row / 8u * 16u;
+    while (xp != end) {
+        TENET_S8_W16_GROUP4(xp, q, a0, a1, a2, a3);
+        TENET_S8_W16_GROUP4(xp, q, a0, a1, a2, a3);
+    }
+    if (row % 8u) { /* row % 8 == 4: one group left */
+        TENET_S8_W16_GROUP4(xp, q, a0, a1, a2, a3);
+    }
+    a[0] = a0;
+    a[1] = a1;
+    a[2] = a2;
+    a[3] = a3;
+}
+
+/* b + sum over output k of a W16 block of nb (< 4) outputs whose weights start at w. */
+static inline int32_t tenet_s8_w16_dot_dsp(const uint32_t *TENET_S8_RESTRICT xw, size_t row,
+                                           const int16_t *TENET_S8_RESTRICT w, size_t nb, size_t k, int32_t b)
+{
+    const uint8_t *q = (const uint8_t *)(w + 4u * k);
+    uint32_t w0, w1;
+    size_t g;
+    for (g = 0; g < row / 4u; ++g, q += 8u * nb) {
+        tenet_s8_ld2(q, &w0, &w1);
+        b = tenet_s8_smlad(xw[2u * g + 1u], w1, tenet_s8_smlad(xw[2u * g], w0, b));
+    }
+    return b;
+}
+
+/* tenet_requant_relu_s8 in fewer instructions on a 32-bit core, the same value. For acc > 0
+ * and shift >= 33 (the usual case: mult is normalised to [2^30, 2^31) and the scale ratio is
+ * below 1), with hi = floor(acc * mult / 2^32) (one SMMUL) and q = hi >> (shift - 33),
+ *     q = floor(acc * mult / 2^(shift - 1))   (a floor of a floor is the floor of the quotient),
+ *     floor((acc * mult + 2^(shift-1)) / 2^shift) = (q + 1) >> 1, and min(127, .) is USAT #7.
+ * q < 2^30, so q + 1 fits. Smaller shifts take the 64-bit rule. */
+static inline int8_t tenet_s8_requant_dsp(int32_t acc, int32_t mult, uint32_t shift)
+{
+    if (acc <= 0) { /* the ReLU: about half the outputs of a layer, in two instructions */
+        return 0;
+    }
+    if (shift < 33u) {
+        return tenet_requant_relu_s8(acc, mult, shift);
+    }
+    return (int8_t)tenet_s8_usat7_half((tenet_s8_mulhi(acc, mult) >> (shift - 33u)) + 1u);
 }
 #endif
 
@@ -847,6 +1040,37 @@ static inline void tenet_s8_host_all(const int8_t *TENET_S8_RESTRICT x, size_t r
 }
 #endif
 
+#if TENET_S8_DSP == 1
+/* On Cortex-M the layers inline into the forward pass (see TENET_S8_DSP_INLINE): the attribute
+ * goes on these declarations. */
+static inline TENET_S8_DSP_INLINE void tenet_dense_relu_s8(const int8_t *TENET_S8_RESTRICT x, size_t row,
+                                                           const int8_t *TENET_S8_RESTRICT w,
+                                                           const int32_t *TENET_S8_RESTRICT b,
+                                                           const int32_t *TENET_S8_RESTRICT mult,
+                                                           const uint8_t *TENET_S8_RESTRICT shift, size_t n_out,
+                                                           uint32_t *TENET_S8_RESTRICT scratch,
+                                                           int8_t *TENET_S8_RESTRICT y);
+static inline TENET_S8_DSP_INLINE void tenet_dense_out_s8(const int8_t *TENET_S8_RESTRICT x, size_t row,
+                                                          const int8_t *TENET_S8_RESTRICT w,
+                                                          const int32_t *TENET_S8_RESTRICT b,
+                                                          const float *TENET_S8_RESTRICT scale, size_t n_out,
+                                                          uint32_t *TENET_S8_RESTRICT scratch,
+                                                          float *TENET_S8_RESTRICT act);
+static inline TENET_S8_DSP_INLINE void tenet_dense_relu_s8w16(const int8_t *TENET_S8_RESTRICT x, size_t row,
+                                                              const int16_t *TENET_S8_RESTRICT w,
+                                                              const int32_t *TENET_S8_RESTRICT b,
+                                                              const int32_t *TENET_S8_RESTRICT mult,
+                                                              const uint8_t *TENET_S8_RESTRICT shift, size_t n_out,
+                                                              uint32_t *TENET_S8_RESTRICT scratch,
+                                                              int8_t *TENET_S8_RESTRICT y);
+static inline TENET_S8_DSP_INLINE void tenet_dense_out_s8w16(const int8_t *TENET_S8_RESTRICT x, size_t row,
+                                                             const int16_t *TENET_S8_RESTRICT w,
+                                                             const int32_t *TENET_S8_RESTRICT b,
+                                                             const float *TENET_S8_RESTRICT scale, size_t n_out,
+                                                             uint32_t *TENET_S8_RESTRICT scratch,
+                                                             float *TENET_S8_RESTRICT act);
+#endif
+
 /* Hidden dense layer: y[o] = requant_relu(b[o] + sum_i x[i] * W[o][i], mult[o], shift[o]).
  * x has `row` entries (row % 4 == 0, the ones past n_in are multiplied by zero weights but
  * must be initialised); w in the INTERLEAVED LAYOUT. scratch: row/2 words, used by the DSP
@@ -907,9 +1131,24 @@ static inline void tenet_dense_relu_s8(const int8_t *TENET_S8_RESTRICT x, size_t
         }
     }
 #elif TENET_S8_DSP
+    int32_t a[4];
     tenet_s8_pack_pairs(x, row, scratch);
-    for (o = 0; o < n_out; ++o) {
-        y[o] = tenet_requant_relu_s8(tenet_dot_s8_dsp(scratch, w + 4u * o, row, 4u * n_out, b[o]), mult[o], shift[o]);
+    for (o = 0; o + 4u <= n_out; o += 4u) {
+        a[0] = b[o];
+        a[1] = b[o + 1u];
+        a[2] = b[o + 2u];
+        a[3] = b[o + 3u];
+        tenet_s8_dsp_sums4(scratch, row, w + 4u * o, 4u * n_out, a);
+        y[o] = tenet_s8_requant_dsp(a[0], mult[o], shift[o]);
+        y[o + 1u] = tenet_s8_requant_dsp(a[1], mult[o + 1u], shift[o + 1u]);
+        y[o + 2u] = tenet_s8_requant_dsp(a[2], mult[o + 2u], shift[o + 2u]);
+        y[o + 3u] = tenet_s8_requant_dsp(a[3], mult[o + 3u], shift[o + 3u]);
+    }
+    if (n_out % 4u) { /* the last n_out % 4 outputs, one at a time */
+        for (o = n_out - n_out % 4u; o < n_out; ++o) {
+            y[o] = tenet_s8_requant_dsp(tenet_dot_s8_dsp(scratch, w + 4u * o, row, 4u * n_out, b[o]), mult[o],
+                                        shift[o]);
+        }
     }
 #else
     (void)scratch;
@@ -983,20 +1222,145 @@ static inline void tenet_dense_out_s8(const int8_t *TENET_S8_RESTRICT x, size_t 
             act[o + k] = v > 1.0f ? 1.0f : (v < -1.0f ? -1.0f : v);
         }
     }
+#elif TENET_S8_DSP
+    int32_t a[4];
+    size_t k;
+    float v;
+    tenet_s8_pack_pairs(x, row, scratch);
+    for (o = 0; o + 4u <= n_out; o += 4u) {
+        a[0] = b[o];
+        a[1] = b[o + 1u];
+        a[2] = b[o + 2u];
+        a[3] = b[o + 3u];
+        tenet_s8_dsp_sums4(scratch, row, w + 4u * o, 4u * n_out, a);
+        for (k = 0; k < 4u; ++k) {
+            v = (float)a[k] * scale[o + k];
+            act[o + k] = v > 1.0f ? 1.0f : (v < -1.0f ? -1.0f : v);
+        }
+    }
+    if (n_out % 4u) { /* the last n_out % 4 outputs, one at a time */
+        for (o = n_out - n_out % 4u; o < n_out; ++o) {
+            v = (float)tenet_dot_s8_dsp(scratch, w + 4u * o, row, 4u * n_out, b[o]) * scale[o];
+            act[o] = v > 1.0f ? 1.0f : (v < -1.0f ? -1.0f : v);
+        }
+    }
 #else
     int32_t acc;
     float v;
+    (void)scratch;
+    for (o = 0; o < n_out; ++o) {
+        acc = tenet_dot_s8_ref(x, w + 4u * o, row, 4u * n_out, b[o]);
+        v = (float)acc * scale[o];
+        act[o] = v > 1.0f ? 1.0f : (v < -1.0f ? -1.0f : v);
+    }
+#endif
+}
+/* ---- W16 LAYOUT (tenet-export --mcu-layout speed): the same int8 values stored widened ----
+ * The weights are int16 (each in [-127, 127]), in blocks of four consecutive outputs (the last
+ * block: the n_out % 4 outputs left, nb of them); within a block, per group g of four inputs,
+ * per output k of the block, four halfwords W[o][4g], W[o][4g+2], W[o][4g+1], W[o][4g+3]:
+ *     block o / 4 starts at halfword 4 * (o / 4) * row, and output k = o % 4 of a block of nb
+ *     outputs has its group g at 4 * (g * nb + k) from there.
+ * Each output's group is then two words (W[4g] | W[4g+2] << 16), (W[4g+1] | W[4g+3] << 16)
+ * that SMLAD multiplies with the packed inputs as they are (no SXTB16), and the DSP loop reads
+ * the weights in one sequential stream. Twice the flash of the INTERLEAVED LAYOUT; the same
+ * arithmetic (exact int32 sums), so the same bits as every other path. Without the DSP
+ * extension a portable loop reads this layout. */
+
+/* Reference dot product on the W16 LAYOUT, the specification for it: b + sum_i x[i] W[o][i]
+ * for output k of the block of nb outputs whose halfwords start at q. */
+static inline int32_t tenet_dot_s8w16_ref(const int8_t *TENET_S8_RESTRICT x, const int16_t *TENET_S8_RESTRICT q,
+                                          size_t row, size_t nb, size_t k, int32_t b)
+{
+    int32_t acc = b;
+    size_t g;
+    for (q += 4u * k, g = 0; g < row; g += 4u, q += 4u * nb) {
+        acc += (int32_t)x[g] * (int32_t)q[0];
+        acc += (int32_t)x[g + 2u] * (int32_t)q[1];
+        acc += (int32_t)x[g + 1u] * (int32_t)q[2];
+        acc += (int32_t)x[g + 3u] * (int32_t)q[3];
+    }
+    return acc;
+}
+
+/* tenet_dense_relu_s8 on the W16 LAYOUT: y[o] = requant_relu(b[o] + sum_i x[i] W[o][i]). */
+static inline void tenet_dense_relu_s8w16(const int8_t *TENET_S8_RESTRICT x, size_t row,
+                                          const int16_t *TENET_S8_RESTRICT w,
+                                          const int32_t *TENET_S8_RESTRICT b,
+                                          const int32_t *TENET_S8_RESTRICT mult,
+                                          const uint8_t *TENET_S8_RESTRICT shift, size_t n_out,
+                                          uint32_t *TENET_S8_RESTRICT scratch,
+                                          int8_t *TENET_S8_RESTRICT y)
+{
+    size_t o;
 #if TENET_S8_DSP
+    const int16_t *q = w; /* the first weight of the block */
+    int32_t a[4];
     tenet_s8_pack_pairs(x, row, scratch);
+    for (o = 0; o + 4u <= n_out; o += 4u, q += 4u * row) { /* a block: 4 * row halfwords */
+        a[0] = b[o];
+        a[1] = b[o + 1u];
+        a[2] = b[o + 2u];
+        a[3] = b[o + 3u];
+        tenet_s8_w16_sums4(scratch, row, q, a);
+        y[o] = tenet_s8_requant_dsp(a[0], mult[o], shift[o]);
+        y[o + 1u] = tenet_s8_requant_dsp(a[1], mult[o + 1u], shift[o + 1u]);
+        y[o + 2u] = tenet_s8_requant_dsp(a[2], mult[o + 2u], shift[o + 2u]);
+        y[o + 3u] = tenet_s8_requant_dsp(a[3], mult[o + 3u], shift[o + 3u]);
+    }
+    if (n_out % 4u) { /* the last, shorter block */
+        for (o = n_out - n_out % 4u; o < n_out; ++o) {
+            y[o] = tenet_s8_requant_dsp(tenet_s8_w16_dot_dsp(scratch, row, q, n_out % 4u, o % 4u, b[o]), mult[o],
+                                        shift[o]);
+        }
+    }
 #else
     (void)scratch;
-#endif
     for (o = 0; o < n_out; ++o) {
-#if TENET_S8_DSP
-        acc = tenet_dot_s8_dsp(scratch, w + 4u * o, row, 4u * n_out, b[o]);
-#else
-        acc = tenet_dot_s8_ref(x, w + 4u * o, row, 4u * n_out, b[o]);
+        const size_t first = o - o % 4u, nb = n_out - first < 4u ? n_out - first : 4u;
+        y[o] = tenet_requant_relu_s8(tenet_dot_s8w16_ref(x, w + first * row, row, nb, o % 4u, b[o]), mult[o], shift[o]);
+    }
 #endif
+}
+
+/* tenet_dense_out_s8 on the W16 LAYOUT: act[o] = clip((float)(b[o] + sum_i x[i] W[o][i]) * scale[o], -1, 1). */
+static inline void tenet_dense_out_s8w16(const int8_t *TENET_S8_RESTRICT x, size_t row,
+                                         const int16_t *TENET_S8_RESTRICT w,
+                                         const int32_t *TENET_S8_RESTRICT b,
+                                         const float *TENET_S8_RESTRICT scale, size_t n_out,
+                                         uint32_t *TENET_S8_RESTRICT scratch,
+                                         float *TENET_S8_RESTRICT act)
+{
+    size_t o;
+    int32_t acc;
+    float v;
+#if TENET_S8_DSP
+    int32_t a[4];
+    size_t k;
+    tenet_s8_pack_pairs(x, row, scratch);
+    for (o = 0; o + 4u <= n_out; o += 4u) {
+        a[0] = b[o];
+        a[1] = b[o + 1u];
+        a[2] = b[o + 2u];
+        a[3] = b[o + 3u];
+        tenet_s8_w16_sums4(scratch, row, w + o * row, a);
+        for (k = 0; k < 4u; ++k) {
+            v = (float)a[k] * scale[o + k];
+            act[o + k] = v > 1.0f ? 1.0f : (v < -1.0f ? -1.0f : v);
+        }
+    }
+    if (n_out % 4u) { /* the last, shorter block */
+        for (o = n_out - n_out % 4u; o < n_out; ++o) {
+            acc = tenet_s8_w16_dot_dsp(scratch, row, w + (n_out - n_out % 4u) * row, n_out % 4u, o % 4u, b[o]);
+            v = (float)acc * scale[o];
+            act[o] = v > 1.0f ? 1.0f : (v < -1.0f ? -1.0f : v);
+        }
+    }
+#else
+    (void)scratch;
+    for (o = 0; o < n_out; ++o) {
+        const size_t first = o - o % 4u, nb = n_out - first < 4u ? n_out - first : 4u;
+        acc = tenet_dot_s8w16_ref(x, w + first * row, row, nb, o % 4u, b[o]);
         v = (float)acc * scale[o];
         act[o] = v > 1.0f ? 1.0f : (v < -1.0f ? -1.0f : v);
     }

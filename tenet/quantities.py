@@ -243,7 +243,11 @@ def feature_dim(slots: tuple[QuantitySlot, ...]) -> int:
 
 def features(values: np.ndarray, slots: tuple[QuantitySlot, ...]) -> np.ndarray:
     """(n, n_slots) slot values -> (n, feature_dim) float32: per slot a presence bit, then for an
-    angle cos/sin of its harmonics, for a scalar its range-normalised value u and sin/cos(pi f u)."""
+    angle cos/sin of its harmonics, for a scalar its range-normalised value u and sin/cos(pi f u).
+
+    u is clipped to the training range [0, 1]: a number beyond it (which gets the extrapolation
+    warning) asks for the nearest trained behaviour, e.g. the fastest trained speed, instead of
+    feeding g Fourier features it never saw, which gave a policy slower than its own fastest."""
     values = np.atleast_2d(np.asarray(values, np.float64))
     parts = []
     for j, slot in enumerate(slots):
@@ -254,7 +258,7 @@ def features(values: np.ndarray, slots: tuple[QuantitySlot, ...]) -> np.ndarray:
             theta = np.radians(x)[:, None] * np.asarray(HARMONICS)
             block = np.concatenate([np.ones((len(x), 1)), np.cos(theta), np.sin(theta)], axis=1)
         else:
-            u = (x - slot.low) / max(slot.high - slot.low, 1e-9)
+            u = np.clip((x - slot.low) / max(slot.high - slot.low, 1e-9), 0.0, 1.0)
             angle = np.pi * u[:, None] * np.asarray(FREQUENCIES)
             block = np.concatenate([np.ones((len(x), 1)), u[:, None], np.sin(angle), np.cos(angle)], axis=1)
         parts.append(np.where(present[:, None], block, 0.0))
@@ -289,8 +293,9 @@ def outside_range(values: np.ndarray, slots: tuple[QuantitySlot, ...]) -> list[s
     notes = []
     for v, slot in zip(np.asarray(values, np.float64).ravel(), slots):
         if slot.kind != "angle" and np.isfinite(v) and not slot.low - 1e-9 <= v <= slot.high + 1e-9:
+            edge = slot.low if v < slot.low else slot.high
             notes.append(f"{slot.name} {v:g} {slot.unit} is outside the training range "
-                         f"{slot.low:g}..{slot.high:g} {slot.unit}")
+                         f"{slot.low:g}..{slot.high:g} {slot.unit}: the policy acts as for {edge:g} {slot.unit}")
     return notes
 
 

@@ -1,6 +1,7 @@
 """Firmware examples under QEMU: the policy header built for Cortex-M4F and RISC-V reproduces the
-host build's actions bit for bit, a wrong expected value is reported and fails the run, and the
-instruction counter calibration holds. Skipped (with the apt-get line) only where the cross
+host build's actions bit for bit, a wrong expected value is reported and fails the run, the
+instruction counter calibration holds and the float32 policy stays within its instruction budget
+on Cortex-M4F (QEMU counts are deterministic). Skipped (with the apt-get line) only where the cross
 toolchains or QEMU are missing; CI installs them. The policy is the golden header
 firmware_examples/data/tenet_policy.h, which must be exactly what its own documented command
 writes."""
@@ -81,10 +82,13 @@ def test_instruction_counter_calibration(builds: dict[str, mcu.Build], target: s
     if target.startswith("cortex"):
         # mps2 SysTick runs at 25 MHz: with -icount shift=0 (1 ns per instruction) one tick is 40
         assert bench["counter"] == "systick" and bench["instructions_per_unit"] == 40.0
+        # the float32 FPU path: one VMLA per weight plus loads (65,088 measured, December 2026;
+        # the portable loop took 309K): at least one instruction per weight, and no slower
+        assert 43652 < bench["instructions_per_inference"] <= 80_000
     else:
+        # soft-float rv32imac: at least one multiply and one add per weight
         assert bench["counter"] == "minstret" and bench["instructions_per_unit"] == 1.0
-    # at least one multiply and one add per weight
-    assert bench["instructions_per_inference"] > 2 * 43652
+        assert bench["instructions_per_inference"] > 2 * 43652
 
 
 def test_missing_toolchain_names_the_package(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -125,8 +125,13 @@ def test_features_fourier_presence_and_angles():
 def test_fitted_slots_take_the_training_range_and_flag_what_lies_outside():
     slots = fitted_slots(SPEED, ["Run at 0.5 m/s", "Run at 2.5 m/s", "Run at 1 m/s"])
     assert (slots[0].low, slots[0].high) == (0.5, 2.5)
-    assert outside_range(np.array([3.5]), slots) == ["velocity 3.5 m/s is outside the training range 0.5..2.5 m/s"]
+    assert outside_range(np.array([3.5]), slots) == ["velocity 3.5 m/s is outside the training range 0.5..2.5 m/s: "
+                                                      "the policy acts as for 2.5 m/s"]
     assert outside_range(np.array([1.0]), slots) == []
+    # beyond the range the features saturate at its edge (the fastest trained speed), inside they do not
+    np.testing.assert_array_equal(features(np.array([[3.5]]), slots), features(np.array([[2.5]]), slots))
+    np.testing.assert_array_equal(features(np.array([[0.1]]), slots), features(np.array([[0.5]]), slots))
+    assert not np.array_equal(features(np.array([[2.4]]), slots), features(np.array([[2.5]]), slots))
     with pytest.raises(TenetError, match="no training sentence names the velocity"):
         fitted_slots(SPEED, ["Run fast"])
 
