@@ -11,6 +11,13 @@ Batch 1, one core, median of many timed repeats after warm-up (DESIGN §3.4):
   AVX2-only hosts are measured here too. The table header and the JSON carry the CPU model and
   its ISA flags. Prints a table and, with --json, writes every number.
 
+`hz --baseline CKPT` (repeatable) adds a row per tenet-baseline checkpoint (tenet/baselines/: DT,
+Prompt-DT, Prompt-DT-HN) in the same run: PyTorch eager, batch 1, one thread, one control step per
+call, with its parameter count and weight bytes. DT and Prompt-DT run from a full context (K steps
+and the prompt: one forward pass over all their tokens, as in a rollout); Prompt-DT-HN gets two
+rows: its generated MLP alone (weights generated once per episode) and prompt encoder +
+hypernetwork + MLP on every step.
+
 `hz` also times the int8 header (C loop and cffi), calibrated on the instructed task's expert
 states (or, where the checkpoint's suite cannot provide them, on the benchmark's own synthetic
 observations, which only changes the scales, not the speed).
@@ -65,6 +72,8 @@ class HzOptions:
     calls: int = option(2000, "calls per timed repeat for Python backends (default 2000)")
     repeats: int = option(15, "timed repeats per backend; the median is reported")
     sim_steps: int = option(1000, "MuJoCo steps for the closed-loop figures (0: skip)")
+    baseline: list[str] = option([], "a tenet-baseline checkpoint to time beside TeNet (repeatable)", action="append",
+                                 metavar="CKPT")
     json: str | None = option(None, "write all results to this JSON file")
 
 
@@ -243,6 +252,7 @@ def hz(args: HzOptions) -> dict:
 
     if args.calls < 1 or args.repeats < 1:
         raise TenetError("--calls and --repeats must be >= 1")
+    baselines = _load_baselines(args.baseline)  # a bad file fails before the builds
     ckpt = load(args.checkpoint)
     policy = instantiate(ckpt, args.sentence, encoder=args.encoder, prog=PROG)
     spec = policy.spec
@@ -306,6 +316,7 @@ def hz(args: HzOptions) -> dict:
         return sess.run(None, feeds[state["k"]])
 
     rows["ONNX Runtime (1 thread)"] = median_us(ort_run, args.calls, args.repeats)
+    rows.update(baseline_rows(baselines, args.calls, args.repeats))
 
     eager_us = rows["PyTorch eager (1 thread)"]["us_per_call"]
     for r in rows.values():
@@ -330,6 +341,90 @@ def hz(args: HzOptions) -> dict:
     if args.sim_steps > 0:
         result["closed_loop"] = _closed_loop_all(policy, cpol, tp, args.sim_steps)
     return result
+
+
+def _load_baselines(paths: list[str]) -> list:
+    if not paths:
+        return []
+    from tenet.baselines.checkpoint import load_baseline
+
+    return [load_baseline(p) for p in paths]
+
+
+def _calls_for(fn: Callable[[], object], most: int, window_s: float = 0.25) -> int:
+    """Calls per timed repeat for a slow backend: about `window_s` seconds' worth, 3..`most`."""
+    for _ in range(3):
+        fn()
+    t0 = time.perf_counter()
+    for _ in range(3):
+        fn()
+    per_call = (time.perf_counter() - t0) / 3
+    return max(3, min(most, int(window_s / max(per_call, 1e-9))))
+
+
+def baseline_rows(baselines: list, calls: int, repeats: int) -> dict[str, dict]:
+    """One row per control step of each baseline (two for Prompt-DT-HN), PyTorch eager, batch 1,
+    one thread (the caller's), observations drawn around the baseline's own normaliser."""
+    if not baselines:
+        return {}
+    import torch
+
+    from tenet.baselines.evaluate import ContextPolicy, hn_policy
+    from tenet.policy import batched_forward
+
+    rows: dict[str, dict] = {}
+    labels: set[str] = set()
+    for b in baselines:
+        cfg = b.cfg
+        rng = np.random.default_rng(0)
+        obs_table = (b.norm.obs_mean + b.norm.obs_std * rng.normal(size=(64, cfg.obs_dim))).astype(np.float32)
+        rotate = itertools.cycle(list(obs_table))
+        prompt = None if b.prompts is None else b.prompts.select(np.array([0]))  # the first task's first prompt
+        size = {"param_count": b.param_count, "weight_bytes": 4 * b.param_count, "method": b.method,
+                "size": b.size, "checkpoint": str(b.path), "checkpoint_sha256": b.sha256}
+        name = b.label if b.label not in labels else f"{b.label} [{b.path.name}]"
+        labels.add(b.label)
+        if b.method == "prompt-dt-hn":
+            mlp = hn_policy(b, prompt).eval()
+            obs_t = [torch.from_numpy(o[None].copy()) for o in obs_table]
+            state = {"k": 0}
+
+            def generated():
+                state["k"] = (state["k"] + 1) & 63
+                with torch.inference_mode():
+                    return mlp(obs_t[state["k"]])
+
+            rows[f"{name} MLP, PyTorch eager"] = dict(
+                median_us(generated, calls, repeats), **size, policy_param_count=cfg.spec.param_count,
+                per_step=f"the generated {cfg.spec.describe()} alone (weights generated once per episode)")
+            prompt_t = prompt.tensors(b.norm)
+
+            def everything():
+                with torch.inference_mode():
+                    theta = b.model(prompt_t)  # (1, P)
+                    x = torch.from_numpy(b.norm.obs(next(rotate)))[None, None]  # (1, 1, obs_dim)
+                    return batched_forward(cfg.spec, theta, x).clamp(-1.0, 1.0)
+
+            n = _calls_for(everything, calls)
+            rows[f"{name} full, PyTorch eager"] = dict(
+                median_us(everything, n, repeats, warmup=3), **size,
+                per_step=f"prompt encoder ({cfg.prompt_len} steps) + hypernetwork + MLP every step")
+            continue
+        policy = ContextPolicy(b, float(next(iter(b.config["target_return"].values()))), prompt)
+        for _ in range(cfg.context):  # a full context: what every step after the first K costs
+            policy(next(rotate))
+
+        def step():
+            policy.reward(0.0)
+            return policy(next(rotate))
+
+        n = _calls_for(step, calls)
+        tokens = 3 * (cfg.context + cfg.prompt_len)
+        rows[f"{name}, PyTorch eager"] = dict(
+            median_us(step, n, repeats, warmup=3), **size,
+            per_step=f"one forward over {tokens} tokens: K={cfg.context} steps"
+                     + (f" + a {cfg.prompt_len}-step prompt" if cfg.prompt_len else ""))
+    return rows
 
 
 def _quantized(policy, fallback_obs: np.ndarray):
@@ -379,6 +474,7 @@ def _cpu_name() -> str:
 
 def format_table(result: dict) -> str:
     p = result["policy"]
+    width = max([32, *(len(name) + 1 for name in result["rows"])])  # 32 unless a baseline's name is longer
     lines = [
         f"policy: {p['architecture']}, {p['param_count']:,} parameters, {p['weight_bytes']:,} weight bytes (float32)",
         f"sentence: {p['sentence']!r}  (nearest training task {printable(p['nearest_task'])})",
@@ -386,18 +482,23 @@ def format_table(result: dict) -> str:
         f"ISA: {' '.join(result['machine'].get('isa_flags') or ['(unknown)'])}; "
         f"C built with {result['machine']['compiler_flags']} unless the row says otherwise",
         "",
-        f"{'backend':<32}{'us/call':>10}{'Hz':>12}{'x eager':>9}  kernel path",
+        f"{'backend':<{width}}{'us/call':>10}{'Hz':>12}{'x eager':>9}  kernel path",
     ]
     for name, r in result["rows"].items():
-        lines.append(f"{name:<32}{r['us_per_call']:>10.2f}{r['hz']:>12,.0f}{r['x_eager']:>9.1f}  {r.get('path', '')}"
-                     .rstrip())
+        note = r.get("path", "") or (f"{r['param_count']:,} params, {r['weight_bytes']:,} B" if "param_count" in r
+                                     else "")
+        lines.append(f"{name:<{width}}{r['us_per_call']:>10.2f}{r['hz']:>12,.0f}{r['x_eager']:>9.1f}  {note}".rstrip())
+    if any("param_count" in r for r in result["rows"].values()):
+        lines.append("baselines: PyTorch eager, batch 1, one thread, one control step per call; parameters and "
+                     "float32 weight bytes of the whole model")
+        lines.extend(f"  {name}: {r['per_step']}" for name, r in result["rows"].items() if "per_step" in r)
     if "int8" in result:
         i8 = result["int8"]
         lines.append(f"int8: {i8['weight_bytes']:,} weight bytes; max |action int8 - float32| "
                      f"{i8['max_abs_delta_action']:.4f} (mean {i8['mean_abs_delta_action']:.5f}) on {i8['compared_on']}")
     two = result["two_cores"]
     note = two.get("note", "total of both cores")
-    lines.append(f"{'C float32, 2 loops at once':<32}{'/'.join(f'{u:.2f}' for u in two['us_per_call_each']):>10}"
+    lines.append(f"{'C float32, 2 loops at once':<{width}}{'/'.join(f'{u:.2f}' for u in two['us_per_call_each']):>10}"
                  f"{two['hz_total']:>12,.0f}   ({note})")
     if "closed_loop" in result:
         cl = result["closed_loop"]

@@ -127,3 +127,43 @@ def test_table_names_cpu_isa_and_kernel_paths():
     assert "C int8, AVX2 build" in table and table.split("C int8, AVX2 build")[1].split("\n")[0].endswith("avx2")
     assert "(pinned to cores 0 and 1: total of both cores)" in table
     assert set(bench.isa_flags()) <= set(bench.ISA_FLAGS)
+
+
+def test_bench_hz_baseline_rows(tmp_path):
+    """`--baseline CKPT` (repeatable) adds per-step rows for DT, Prompt-DT and Prompt-DT-HN (tiny
+    random models) to the same run, with parameters and weight bytes, in the table and the JSON."""
+    from tenet.baselines.checkpoint import random_baseline
+    from tenet.checkpoint import random_checkpoint
+
+    ck = random_checkpoint(tmp_path / "r.safetensors", suite="mt10")
+    small = {"n_layer": 1, "n_embd": 16}
+    paths = [random_baseline(tmp_path / "dt.safetensors", "dt", n_head=2, **small),
+             random_baseline(tmp_path / "pdt.safetensors", "prompt-dt", n_head=2, **small),
+             random_baseline(tmp_path / "hn.safetensors", "prompt-dt-hn", cond_dim=8, **small)]
+    out = tmp_path / "hz.json"
+    argv = [sys.executable, "-m", "tenet.codegen.bench", "hz", "--checkpoint", str(ck), "--calls", "20",
+            "--repeats", "2", "--sim-steps", "0", "--json", str(out)]
+    for p in paths:
+        argv += ["--baseline", str(p)]
+    proc = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    rows = json.loads(out.read_text())["rows"]
+    baseline = {name: r for name, r in rows.items() if "param_count" in r}
+    assert set(baseline) == {"DT (custom), PyTorch eager", "Prompt-DT (custom), PyTorch eager",
+                             "Prompt-DT-HN (custom) MLP, PyTorch eager", "Prompt-DT-HN (custom) full, PyTorch eager"}
+    for name, r in baseline.items():
+        assert r["us_per_call"] > 0 and r["hz"] > 0 and r["weight_bytes"] == 4 * r["param_count"] > 0
+        line = next(line for line in proc.stdout.splitlines() if line.startswith(name))
+        assert f"{r['param_count']:,} params" in line and f"{r['weight_bytes']:,} B" in line
+    assert "K=20 steps + a 5-step prompt" in baseline["Prompt-DT (custom), PyTorch eager"]["per_step"]
+    assert baseline["Prompt-DT-HN (custom) MLP, PyTorch eager"]["policy_param_count"] == 43_652  # 39-256-128-4
+    assert "PyTorch eager (1 thread)" in rows and "C float32, C loop" in rows  # TeNet's rows, same run
+
+
+def test_bench_refuses_a_bad_baseline_before_any_work(random_ckpt, capsys):
+    from tenet.codegen import bench
+
+    with pytest.raises(SystemExit) as exit_info:
+        bench.main(["hz", "--baseline", str(random_ckpt)])
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert exit_info.value.code == 2 and len(lines) == 1 and "is a TeNet checkpoint, not a baseline" in lines[0]
