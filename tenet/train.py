@@ -12,6 +12,9 @@ RMSE (TaskLossScale), so no task's gradient dominates the shared generator.
 
 Variants that reuse `fit` live in tenet/recipes/: policy-guided rounds (guided.py) and Ant-Dir's
 heading rotation (rotation.py); `tenet-train` (tenet/cli/train.py) picks them from its flags.
+
+Under torchrun (tenet/distributed.py) each rank runs the hypernetwork whole and the policies of its
+share of the step's tasks; the gathered gradients give every rank the single-process step.
 """
 
 from __future__ import annotations
@@ -29,9 +32,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from tenet import distributed
 from tenet.checkpoint import save_checkpoint
 from tenet.cli.options import option
 from tenet.data.collect import load_demos
+from tenet.data.naming import suite_slug
 from tenet.data.store import Demos
 from tenet.errors import TenetError
 from tenet.evaluate import run_episodes
@@ -51,7 +56,8 @@ PROG = "tenet-train"
 class TrainConfig:
     """Plain behaviour cloning; `tenet-train` adds the recipes' options (recipes/guided.py, rotation.py)."""
 
-    suite: str = option("mt10", "benchmark suite (mt10, mt50, ml1-pick-place, cheetah-vel, cheetah-dir, ant-dir)")
+    suite: str = option("mt10", "benchmark suite (mt10, mt50, ml1-pick-place, cheetah-vel, cheetah-dir, ant-dir); "
+                                "ml1-pick-place:N for N sampled goals, 10 % held out (N 10..10000; 50 = the plain suite)")
     encoder: str = option("minilm", "frozen text encoder: 'minilm' (shipped) or a local Hugging Face model directory")
     pooling: str | None = option(None, "mean (default) or last (decoder-only encoders)")
     tasks: str = option("", "comma-separated subset of the suite's training tasks (default: all)")
@@ -100,6 +106,8 @@ class TrainConfig:
     eval_every: int = option(5000, "steps between quick held-out evaluations (0 = off)")
     eval_episodes: int = option(2, "episodes per task in a quick evaluation")
     threads: int = option(1, "torch threads (one is fastest for these sizes on 2 cores)")
+    device: str = option("cpu", "cpu, or cuda (refused where torch sees no GPU); under torchrun cpu uses gloo, cuda "
+                                "nccl with one GPU per process", choices=("cpu", "cuda"))
     workers: int = option(2, "processes for demo collection")
     progress: bool = option(True, "show progress bars")
 
@@ -151,6 +159,10 @@ def check_config(config: TrainConfig) -> Suite:
         if not (math.isfinite(value) and value >= 0):
             raise TenetError(f"{flag} must be >= 0 (got {value})")
     parse_hidden(config.hidden)
+    if config.device == "cuda" and not torch.cuda.is_available():
+        raise TenetError(f"--device cuda: torch {torch.__version__} sees no CUDA GPU here (use --device cpu)")
+    if config.device not in ("cpu", "cuda"):
+        raise TenetError(f"--device must be cpu or cuda (got {config.device!r})")
     if config.quantities == "on" and not suite.quantity_slots:
         with_numbers = [name for name in SUITE_NAMES if suite_class(name).quantity_slots]
         raise TenetError(f"--quantities on: the sentences of {suite.name} carry no quantities "
@@ -228,17 +240,24 @@ class TaskLossScale:
         return torch.as_tensor(1.0 / (r[chosen] * np.nanmean(r)), dtype=torch.float32)
 
 
-def plan_run(config: TrainConfig, suite: Suite) -> tuple[list[str], Path]:
-    """The run's tasks and checkpoint path (its directory must exist; runs/ is made if defaulted)."""
+def run_tasks(config: TrainConfig, suite: Suite) -> list[str]:
+    """The run's tasks: --tasks, validated, or the suite's training tasks."""
     tasks = list(suite.train_tasks)
     if config.tasks:
         tasks = [t.strip() for t in config.tasks.split(",") if t.strip()]
         for t in tasks:
             suite.check_task(t)
-    out = Path(config.out or f"runs/{suite.name}-s{config.seed}.safetensors")
-    if not config.out:
+    return tasks
+
+
+def plan_run(config: TrainConfig, suite: Suite) -> tuple[list[str], Path]:
+    """The run's tasks and checkpoint path (its directory must exist; runs/ is made if defaulted,
+    by rank 0 only under torchrun)."""
+    tasks = run_tasks(config, suite)
+    out = Path(config.out or f"runs/{suite_slug(suite.name)}-s{config.seed}.safetensors")
+    if not config.out and distributed.env_rank() == 0:
         out.parent.mkdir(parents=True, exist_ok=True)
-    return tasks, check_output_path(out, "--out")
+    return tasks, check_output_path(out, "--out") if distributed.env_rank() == 0 else out
 
 
 def plain_demos(config: TrainConfig, suite: Suite, tasks: list[str]) -> Demos:
@@ -254,8 +273,11 @@ def train(config: TrainConfig, command: str, augment: Augment | None = None,
     suite = check_config(config)
     tasks, out = plan_run(config, suite)
     encoder = load_encoder(config.encoder, config.pooling)
-    return fit(config, command, suite, tasks, encoder, plain_demos(config, suite, tasks), out, augment=augment,
-               recipe_args=recipe_args, grounding=grounding)
+    with distributed.rank_zero_first():  # under torchrun: rank 0 collects and caches, the others read
+        demos = plain_demos(config, suite, tasks)
+        encoder.embed([text for t in tasks for text in suite.descriptions(t, "l0")], prog=PROG)
+    return fit(config, command, suite, tasks, encoder, demos, out, augment=augment, recipe_args=recipe_args,
+               grounding=grounding)
 
 
 def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder: TextEncoder, demos: Demos,
@@ -266,8 +288,11 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
     augment: a transform of the demos first; recipe_args: the recipes' options, recorded beside
     `args` in the checkpoint's train_args; grounding: align g(z) with the task's expert trajectories
     (Grounded TeNet, tenet/grounding.py) beside the BC loss."""
-    torch.manual_seed(args.seed)
-    rng = np.random.default_rng(args.seed)
+    ddp = distributed.current()  # None in a single process; else this rank computes a share of each step
+    main_rank = ddp is None or ddp.is_main
+    device = torch.device(ddp.device if ddp else args.device)
+    torch.manual_seed(args.seed)  # every rank: the same initial weights
+    rng = np.random.default_rng(args.seed)  # every rank: the same global batches
     source_states = len(demos)
     if augment is not None:
         demos = augment(demos, suite, tasks)
@@ -276,8 +301,8 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
     if empty:
         raise TenetError(f"no successful expert demonstration for {', '.join(empty[:5])}")
     obs_mean, obs_std = observation_normaliser(demos.obs)
-    obs_t = torch.from_numpy((demos.obs - obs_mean) / obs_std).float()
-    label_t = torch.from_numpy(np.clip(demos.label, -1.0, 1.0)).float()
+    obs_t = torch.from_numpy((demos.obs - obs_mean) / obs_std).float().to(device)
+    label_t = torch.from_numpy(np.clip(demos.label, -1.0, 1.0)).float().to(device)
 
     train_texts, train_text_tasks = [], []
     for t in tasks:
@@ -286,21 +311,21 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
             train_text_tasks.append(t)
     train_embeddings = encoder.embed(train_texts, prog=PROG)
     texts_of_task = [np.array([i for i, tt in enumerate(train_text_tasks) if tt == t]) for t in tasks]
-    emb_t = torch.from_numpy(train_embeddings)
+    emb_t = torch.from_numpy(train_embeddings).to(device)
     # the numbers each training sentence names, as features beside its embedding (--quantities on)
     slots = fitted_slots(suite.quantity_slots, train_texts) if args.quantities == "on" else ()
-    q_t = torch.from_numpy(sentence_features(train_texts, slots))  # (texts, quantity_dim)
+    q_t = torch.from_numpy(sentence_features(train_texts, slots)).to(device)  # (texts, quantity_dim)
 
     # ---- model --------------------------------------------------------------------------------
     spec = PolicySpec(obs_dim=suite.obs_dim, act_dim=suite.act_dim, hidden=parse_hidden(args.hidden))
-    model = TeNet(spec, hyper_config(args, encoder.dim, feature_dim(slots)))
+    model = TeNet(spec, hyper_config(args, encoder.dim, feature_dim(slots))).to(device)
     params = list(model.parameters())
     ema = Polyak(model, args.ema) if args.ema > 0 else None  # what is evaluated and saved
     loss_scale = TaskLossScale(len(tasks)) if args.task_loss_norm == "running" else None
     grounded = grounding is not None and grounding.grounding != "none"
     if grounded:  # training only: the trajectory encoder is not saved, export never needs it
         episodes_index = EpisodeIndex.build(demos, tasks)
-        trajectory_head = GroundingHead(spec.obs_dim, spec.act_dim, args.cond_dim, grounding)
+        trajectory_head = GroundingHead(spec.obs_dim, spec.act_dim, args.cond_dim, grounding).to(device)
         ground_rng = np.random.default_rng([args.seed, 1])  # its own stream: BC draws as without grounding
         params += list(trajectory_head.parameters())
         print(f"{PROG}: grounding {grounding.grounding} (weight {grounding.ground_weight:g}, temperature "
@@ -310,7 +335,8 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
     optim = torch.optim.AdamW(params, lr=args.lr, weight_decay=args.weight_decay)
     print(
         f"{PROG}: suite {suite.name}, {len(tasks)} tasks, {len(demos.obs)} demo states, "
-        f"{len(train_texts)} training descriptions, encoder {encoder.id} ({encoder.dim}-d)",
+        f"{len(train_texts)} training descriptions, encoder {encoder.id} ({encoder.dim}-d)"
+        + (f"; {ddp.world_size} processes ({'nccl' if device.type == 'cuda' else 'gloo'})" if ddp else ""),
         flush=True,
     )
     if slots:
@@ -328,7 +354,11 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
     tasks_per_step = min(args.tasks_per_step, len(tasks))
     history: list[dict] = []
     started = time.time()
-    bar = tqdm(range(args.steps), desc=PROG, disable=not args.progress, mininterval=2.0, file=sys.stderr)
+    bar = tqdm(range(args.steps), desc=PROG, disable=not (args.progress and main_rank), mininterval=2.0,
+               file=sys.stderr)
+    # this rank's tasks of each step: all of them in one process, a contiguous block under torchrun
+    part = ddp.share(tasks_per_step) if ddp else slice(None)
+    elements = tasks_per_step * args.batch_per_task * spec.act_dim  # of the global batch's NLL terms
     running = None
     ground_running: dict[str, float] = {}
     for step in bar:
@@ -339,23 +369,28 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
         sample_rows = np.stack([rng.choice(rows_of_task[k], size=args.batch_per_task) for k in chosen])
         z = emb_t[text_rows]  # (T, d)
         if args.text_noise > 0:
-            z = z + args.text_noise * torch.randn(z.shape)
-        x = obs_t[sample_rows]  # (T, B, obs_dim)
-        y = label_t[sample_rows]  # (T, B, act_dim)
+            z = z + args.text_noise * torch.randn(z.shape).to(device)  # drawn on CPU: the same on every device
+        x = obs_t[sample_rows[part]]  # (T', B, obs_dim); T' = T, or this rank's tasks under torchrun
+        y = label_t[sample_rows[part]]  # (T', B, act_dim)
         c = model.condition(z, q_t[text_rows] if slots else None)  # (T, cond_dim)
         theta, log_std = model.generate(c)  # (T, P), (T, act_dim)
-        mean = batched_forward(spec, theta, x)  # (T, B, act_dim)
+        if ddp is not None:  # this rank's policies as leaves: their gradients are gathered below
+            theta_all, log_std_all = theta, log_std
+            theta, log_std = (t[part].detach().requires_grad_() for t in (theta_all, log_std_all))  # (T', .)
+        mean = batched_forward(spec, theta, x)  # (T', B, act_dim)
         inv_var = torch.exp(-2.0 * log_std).unsqueeze(1)  # (T, 1, act_dim)
         nll = 0.5 * (y - mean).pow(2) * inv_var + log_std.unsqueeze(1) + 0.5 * math.log(2 * math.pi)
         if args.beta_nll > 0:
             nll = nll * torch.exp(2.0 * args.beta_nll * log_std).detach().unsqueeze(1)
-        bc = nll.mean()  # what is logged as loss/nll; also the objective unless normalised per task
+        # what is logged as loss/nll; also the objective unless normalised per task. Under torchrun
+        # this rank's share of the global mean: the ranks' shares sum to it
+        bc = nll.mean() if ddp is None else nll.sum() / elements
         loss = bc
-        if loss_scale is not None:
+        if loss_scale is not None:  # single process only (tenet-train refuses it under torchrun)
             sq = (y - mean).pow(2).mean(dim=(1, 2))  # (T,) each task's batch MSE
-            loss_scale.update(chosen, sq.detach().numpy())
+            loss_scale.update(chosen, sq.detach().cpu().numpy())
             nll_sigma = (0.5 * (y - mean.detach()).pow(2) * inv_var + log_std.unsqueeze(1)).mean()  # fits sigma only
-            loss = 0.5 * (sq * loss_scale.weights(chosen)).mean() + nll_sigma
+            loss = 0.5 * (sq * loss_scale.weights(chosen).to(device)).mean() + nll_sigma
         if grounded:
             windows = sample_windows(episodes_index, obs_t, label_t, chosen, grounding.ground_windows,
                                      grounding.ground_window, ground_rng)
@@ -368,19 +403,30 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
             for key, value in ground_logs.items():
                 ground_running[key] = value if key not in ground_running else 0.98 * ground_running[key] + 0.02 * value
         optim.zero_grad(set_to_none=True)
-        loss.backward()
+        if ddp is None:
+            loss.backward()
+        else:  # d loss / d theta of every task, gathered; then the hypernetwork's backward as in one process
+            grads = torch.autograd.grad(bc, [theta, log_std])  # (T', P), (T', act_dim)
+            roots, upstream = [theta_all, log_std_all], [ddp.gather_rows(g, part, tasks_per_step) for g in grads]
+            if grounded:  # computed whole on every rank: its gradient needs no exchange
+                roots.append(ground)
+                upstream.append(torch.ones_like(ground))
+            torch.autograd.backward(roots, upstream)
         optim.step()
         if ema is not None:
             ema.update(model)
-        mse = (y - mean).pow(2).mean().item()
-        running = bc.item() if running is None else 0.98 * running + 0.02 * bc.item()
+        if ddp is None:
+            mse, bc_value = (y - mean).pow(2).mean().item(), bc.item()
+        else:  # the global batch's numbers, as one process would log them
+            mse, bc_value = ddp.sum(torch.stack([(y - mean).pow(2).sum().detach() / elements, bc.detach()])).tolist()
+        running = bc_value if running is None else 0.98 * running + 0.02 * bc_value
         if step % 50 == 0:
             bar.set_postfix({"loss/nll": f"{running:.3f}", "loss/mse": f"{mse:.4f}",
                              **{k: f"{v:.3f}" for k, v in ground_running.items()}})
         if step % 500 == 0 or step == args.steps - 1:
             history.append({"step": step, "loss/nll": round(running, 5), "loss/mse": round(mse, 6),
                             **{k: round(v, 5) for k, v in ground_running.items()}})
-        if args.eval_every and (step + 1) % args.eval_every == 0 and step + 1 < args.steps:
+        if args.eval_every and (step + 1) % args.eval_every == 0 and step + 1 < args.steps and main_rank:
             quick = quick_eval(ema.model if ema else model, suite, encoder, obs_mean, obs_std, args.eval_episodes,
                                args.seed, tasks, slots)
             history[-1][f"eval/{suite.metric}"] = quick
@@ -388,8 +434,10 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
                        f"{args.eval_episodes} ep/task)", file=sys.stderr)
     bar.close()
     train_seconds = time.time() - started
-    final = ema.model if ema else model  # the average, not the raw weights, is what is saved
+    final = (ema.model if ema else model).cpu()  # the average, not the raw weights, is what is saved
     final.round_head_to_storage()
+    if not main_rank:
+        return out  # rank 0 writes the checkpoint
 
     # ---- save ---------------------------------------------------------------------------------
     metrics = {"train_seconds": round(train_seconds, 1), "final_nll": history[-1]["loss/nll"],
@@ -418,14 +466,15 @@ def quick_eval(model: TeNet, suite: Suite, encoder: TextEncoder, obs_mean: np.nd
     variations, a few episodes per task."""
     was_training = model.training
     model.eval()
+    device = next(model.parameters()).device
     rates = []
     tasks = [t for t in suite.test_tasks if t in set(model_tasks)] or list(suite.test_tasks)
     for task in tasks:
         texts = suite.descriptions(task, "l0_test")
         with torch.no_grad():
-            q = torch.from_numpy(sentence_features(texts, slots)) if slots else None
-            theta, _ = model(torch.from_numpy(encoder.embed(texts, prog=PROG)), q)
-        policies = [TorchPolicy(model.spec, th, obs_mean, obs_std) for th in theta.numpy()]
+            q = torch.from_numpy(sentence_features(texts, slots)).to(device) if slots else None
+            theta, _ = model(torch.from_numpy(encoder.embed(texts, prog=PROG)).to(device), q)
+        policies = [TorchPolicy(model.spec, th, obs_mean, obs_std) for th in theta.cpu().numpy()]
         results = run_episodes(suite, task, [policies[e % len(policies)].act for e in range(episodes)], seed=seed)
         rates.append(np.mean([r[suite.metric] for r in results]))
     model.train(was_training)

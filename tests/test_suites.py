@@ -279,3 +279,10 @@ def test_expert_leaves_the_observation_it_is_given_untouched(task):
         np.testing.assert_array_equal(obs, before)
     finally:
         env.close()
+
+
+def test_ml1_takes_a_task_count_and_keeps_the_contract_shape():
+    s = get_suite("ml1-pick-place:20")  # more in tests/test_ml1_tasks.py
+    assert (s.name, s.obs_dim, s.act_dim, s.max_steps) == ("ml1-pick-place:20", 39, 4, 500)
+    assert len(s.train_tasks) == 18 and len(s.test_tasks) == 2
+    assert "ml1-pick-place:20" not in SUITE_NAMES and get_suite("ml1-pick-place:50") is get_suite("ml1-pick-place")

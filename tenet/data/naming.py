@@ -3,7 +3,8 @@
 e.g. "tenet/mt10-e40-dart0p00-s0-v3": suite, episodes per task, DART sigma, seed, and the suite's
 `dataset_version`; an expert other than the suite's default adds "-x<tag>", a policy-guided
 collection "-g<guide tag>", a task subset "-t<crc32>" (the shards leave the subset out, so a subset
-reuses a full collection's shards).
+reuses a full collection's shards).  A suite with a task count ("ml1-pick-place:400") is named
+"ml1-pick-place-n400": Minari ids allow no ':' and each N has its own goals, so its own data.
 """
 
 from __future__ import annotations
@@ -31,6 +32,12 @@ def resolve_tasks(suite, tasks: list[str] | None) -> list[str]:
     return [t for t in suite.task_names if t in wanted]
 
 
+def suite_slug(suite_name: str) -> str:
+    """A suite's name as a file/dataset name part: "ml1-pick-place:400" -> "ml1-pick-place-n400"."""
+    base, sep, count = str(suite_name).partition(":")
+    return f"{base}-n{count}" if sep else base
+
+
 def dataset_name(suite_name: str, episodes_per_task: int, dart_sigma: float, seed: int,
                  tasks: list[str] | None = None, default_tasks: list[str] | None = None,
                  guide_tag: str = "", expert_tag: str = "") -> str:
@@ -41,7 +48,7 @@ def dataset_name(suite_name: str, episodes_per_task: int, dart_sigma: float, see
     Minari ids allow only [-_A-Za-z0-9] in the name, so the decimal point of sigma becomes "p".
     """
     sigma = f"{float(dart_sigma):.2f}".replace(".", "p").replace("-", "m")
-    name = f"{suite_name}-e{int(episodes_per_task)}-dart{sigma}-s{int(seed)}"
+    name = f"{suite_slug(suite_name)}-e{int(episodes_per_task)}-dart{sigma}-s{int(seed)}"
     if expert_tag:
         name += f"-x{expert_tag}"
     if guide_tag:

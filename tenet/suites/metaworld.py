@@ -29,6 +29,16 @@ its start xy is drawn uniformly from the env's object range with
 `numpy.random.default_rng([split_seed, k, variation])` (split_seed 0 for train, 1 for test),
 redrawn until it is >= 0.15 m from the goal in xy (the env's own constraint; with a frozen
 rand_vec a violating draw would make `reset_model` loop forever).
+
+ML1 Pick-Place with N tasks (`ml1-pick-place:N`, the scaling study).  N = 50 is the suite above,
+unchanged.  For any other N in [ML1_MIN_TASKS, ML1_MAX_TASKS] task k ("pick-place-goal-kkkk") has
+goal k of one seeded stream (`numpy.random.default_rng(ML1_GOAL_SEED)`) of uniform draws from the
+env's own `goal_space` (pick-place-v3: x -10..10 cm, y 80..90 cm, z 5..30 cm), rounded to the
+millimetre so the sentence (which prints 0.1 cm) names the goal exactly, a repeated goal redrawn.
+The stream is one sequence, so the goals of N are the first N goals of any larger N.  Every tenth
+task (k % 10 == 9) is held out: N // 10 test tasks.  The millimetre grid of the goal box holds
+201 x 101 x 251 = 5.1 M goals; ML1_MAX_TASKS = 10000 is a cap on the task list (descriptions,
+embeddings and one demo shard per task), not on the geometry (the paper's largest N is 1600).
 """
 
 from __future__ import annotations
@@ -81,6 +91,9 @@ GOAL = slice(36, 39)
 ML1_ENV = "pick-place-v3"
 ML1_BENCH_SEED = 0
 ML1_TEST_INDICES = (11, 17, 25, 36, 41)
+ML1_MIN_TASKS = 10  # 10 % held out: at least one test task
+ML1_MAX_TASKS = 10000  # see the module docstring: a cap on the task list, not the goal space
+ML1_GOAL_SEED = 2026  # the stream of sampled goals of ml1-pick-place:N (N != 50)
 _SPLIT_SEED = {"train": TRAIN_SEED, "test": TEST_SEED}
 
 
@@ -286,19 +299,65 @@ def _fmt_cm(metres: float) -> str:
     return f"{value:.1f}"
 
 
+@lru_cache(maxsize=None)
+def ml1_goal_space() -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) xyz metres of pick-place-v3's goal_space, read from Meta-World's env."""
+    space = _env_classes()[ML1_ENV]().goal_space
+    return np.array(space.low, dtype=np.float64), np.array(space.high, dtype=np.float64)
+
+
+def sampled_goals(n: int) -> np.ndarray:
+    """The first n goals (n, 3) metres of ml1-pick-place:N's stream, distinct at 1 mm (docstring)."""
+    low, high = (np.round(v * 1000.0).astype(np.int64) for v in ml1_goal_space())  # mm; bounds are on the grid
+    rng = np.random.default_rng(ML1_GOAL_SEED)
+    goals: list[tuple[int, int, int]] = []
+    seen: set[tuple[int, int, int]] = set()
+    while len(goals) < n:
+        mm = tuple(int(v) for v in np.round(rng.uniform(low / 1000.0, high / 1000.0) * 1000.0))
+        if mm not in seen:  # a repeated goal would be two tasks with the same sentences
+            seen.add(mm)
+            goals.append(mm)
+    return np.array(goals, dtype=np.float64) / 1000.0
+
+
+def check_ml1_task_count(n: int) -> None:
+    if not ML1_MIN_TASKS <= n <= ML1_MAX_TASKS:
+        raise TenetError(f"ml1-pick-place:{n}: the task count must be {ML1_MIN_TASKS}..{ML1_MAX_TASKS} "
+                         f"(10 % held out; {ML1_MAX_TASKS} caps the task list)")
+
+
 class ML1PickPlaceSuite(MetaWorldSuite):
-    """ML1 Pick-Place: 50 goals, 5 held out; the goal is hidden and carried by the sentence."""
+    """ML1 Pick-Place: 50 goals, 5 held out; the goal is hidden and carried by the sentence.
+
+    n_tasks != 50: `ml1-pick-place:N`, N goals sampled from the goal space, every tenth held out."""
 
     goal_hidden = True
+    takes_task_count = True  # the registry accepts "ml1-pick-place:N"
     quantity_slots = (QuantitySlot("x", "length", "cm", "x"), QuantitySlot("y", "length", "cm", "y"),
                       QuantitySlot("z", "length", "cm", "z"))
 
-    def __init__(self):
-        self.name = "ml1-pick-place"
-        self.task_names = [f"pick-place-goal-{k:02d}" for k in range(N_VARIATIONS)]
-        self.test_tasks = [self.task_names[k] for k in ML1_TEST_INDICES]
-        self.train_tasks = [t for t in self.task_names if t not in set(self.test_tasks)]
+    def __init__(self, n_tasks: int = N_VARIATIONS):
+        n_tasks = int(n_tasks)
         self._obj_space: tuple[np.ndarray, np.ndarray] | None = None
+        self._goals: np.ndarray | None = None  # (N, 3) sampled goals; None: Meta-World's 50
+        if n_tasks == N_VARIATIONS:
+            self.name = "ml1-pick-place"
+            self.task_names = [f"pick-place-goal-{k:02d}" for k in range(N_VARIATIONS)]
+            self.test_tasks = [self.task_names[k] for k in ML1_TEST_INDICES]
+        else:
+            check_ml1_task_count(n_tasks)
+            self.name = f"ml1-pick-place:{n_tasks}"
+            width = len(str(ML1_MAX_TASKS - 1))
+            self.task_names = [f"pick-place-goal-{k:0{width}d}" for k in range(n_tasks)]
+            self.test_tasks = [t for k, t in enumerate(self.task_names) if k % 10 == 9]
+            self._goals = sampled_goals(n_tasks)
+        self.train_tasks = [t for t in self.task_names if t not in set(self.test_tasks)]
+        self._index = {t: k for k, t in enumerate(self.task_names)}
+
+    def task_index(self, name: str) -> int:
+        """As Suite's, by dict: descriptions of 10000 tasks would otherwise cost 10000 list scans."""
+        self.check_task(name)
+        return self._index[name]
 
     def env_name(self, task: str) -> str:
         self.check_task(task)
@@ -306,6 +365,8 @@ class ML1PickPlaceSuite(MetaWorldSuite):
 
     def goal(self, task: str) -> np.ndarray:
         """The fixed goal xyz (metres) of a task."""
+        if self._goals is not None:
+            return self._goals[self.task_index(task)].copy()
         return rand_vecs(ML1_ENV, ML1_BENCH_SEED)[self.task_index(task)][3:6].copy()
 
     def _object_range(self) -> tuple[np.ndarray, np.ndarray]:
