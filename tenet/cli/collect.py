@@ -26,7 +26,8 @@ PROG = "tenet-collect"
 
 @dataclass
 class CollectArgs:
-    suite: str = option("mt10", f"one of {', '.join(SUITE_NAMES)} (default mt10)")
+    suite: str = option("mt10", f"one of {', '.join(SUITE_NAMES)} (default mt10); ml1-pick-place:N for N sampled goals "
+                                "(10 % held out, N 10..10000)")
     episodes: int | None = option(None, "episodes per task (default: the suite's, 40 Meta-World, 20 locomotion)")
     dart: float | None = option(None, "std of the Gaussian noise added to executed actions; labels stay clean "
                                       "(default: the suite's, 0 Meta-World, 0.2 locomotion)")
