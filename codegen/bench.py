@@ -192,15 +192,7 @@ ALT_BUILDS = (
 
 def isa_flags() -> list[str]:
     """This CPU's ISA extensions among ISA_FLAGS (empty where /proc/cpuinfo is not readable)."""
-    have: set[str] = set()
-    try:
-        for line in Path("/proc/cpuinfo").read_text(errors="replace").splitlines():
-            key, _, value = line.partition(":")
-            if key.strip() in ("flags", "Features"):
-                have = set(value.split())
-                break
-    except OSError:
-        pass
+    have = host.cpu_features()
     return [f for f in ISA_FLAGS if f in have]
 
 
@@ -463,13 +455,7 @@ def _closed_loop_all(policy, cpol, tp, steps: int) -> dict:
 
 
 def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+    return host.cpuinfo_fields().get("model name") or platform.processor() or "unknown"
 
 
 def format_table(result: dict) -> str:

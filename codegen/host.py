@@ -112,19 +112,33 @@ def target_signature(cc: str, flags: tuple[str, ...]) -> str:
     return key.hexdigest()[:16]
 
 
-def cpu_identity() -> str:
-    """This CPU's model name and feature flags (Linux /proc/cpuinfo; else platform's words)."""
-    wanted = ("model name", "flags", "Features", "CPU implementer", "CPU part", "isa")
+def cpuinfo_fields() -> dict[str, str]:
+    """The first value of each key of Linux /proc/cpuinfo (empty where it cannot be read): the one
+    reader behind the CPU's name, flags and identity."""
     try:
         lines = Path("/proc/cpuinfo").read_text(errors="replace").splitlines()
     except OSError:
-        lines = []
+        return {}
     seen: dict[str, str] = {}
     for line in lines:
         k, _, v = line.partition(":")
         k = k.strip()
-        if k in wanted and k not in seen:
-            seen[k] = " ".join(sorted(v.split())) if k in ("flags", "Features") else v.strip()
+        if k and k not in seen:
+            seen[k] = v.strip()
+    return seen
+
+
+def cpu_features() -> set[str]:
+    """This CPU's feature flags (x86 "flags", AArch64 "Features"; empty where unknown)."""
+    fields = cpuinfo_fields()
+    return set(fields.get("flags", fields.get("Features", "")).split())
+
+
+def cpu_identity() -> str:
+    """This CPU's model name and feature flags (Linux /proc/cpuinfo; else platform's words)."""
+    wanted = ("model name", "flags", "Features", "CPU implementer", "CPU part", "isa")
+    seen = {k: (" ".join(sorted(v.split())) if k in ("flags", "Features") else v)
+            for k, v in cpuinfo_fields().items() if k in wanted}
     if not seen:
         return f"{platform.machine()} {platform.processor()}"
     return "; ".join(f"{k}={v}" for k, v in sorted(seen.items()))

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tenet.codegen.host import compile_policy
+from tenet.codegen.host import compile_policy, cpu_features
 from tenet.codegen.emulate_f32 import exact_f32_act
 from tenet.codegen.instantiate import instantiate
 from tenet.errors import TenetError
@@ -30,17 +30,7 @@ STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-ffp-contrac
 X86 = platform.machine() in ("x86_64", "AMD64")
 
 
-def _cpu_flags() -> set[str]:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("flags"):
-                return set(line.split(":", 1)[1].split())
-    except OSError:
-        pass
-    return set()
-
-
-CPU = _cpu_flags()
+CPU = cpu_features()
 # (label, flags, cpu flag needed to run it, expected first line)
 PATHS = [
     ("portable -O2", ["-O2", "-DTENET_F32_PORTABLE"], None, "path: portable"),

@@ -211,16 +211,6 @@ def test_host_loop_matches_numpy(tmp_path, quantized, policy, march):
         check_all_bits(run_internals(tmp_path, header, obs, flags, cc=cc, opt="-O3"), quantized, obs, f"{cc} {march}")
 
 
-def cpu_flags() -> set[str]:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("flags"):
-                return set(line.split(":", 1)[1].split())
-    except OSError:
-        pass
-    return set()
-
-
 AVX2_FLAGS = ("-mavx2", "-mfma", "-mno-avx512f")
 
 
@@ -234,7 +224,7 @@ def test_avx2_intrinsics_match_numpy(tmp_path, quantized, policy, variant):
     need = {"avx2": "avx2", "avx-vnni": "avx_vnni"}[variant]
     if not all(gcc_accepts(f) for f in flags):
         pytest.skip(f"gcc does not accept {' '.join(flags)} (not an x86 host)")
-    if need not in cpu_flags():
+    if need not in host.cpu_features():
         pytest.skip(f"this CPU has no {need}: it cannot run the {variant} path")
     macros = native_macros(*flags)
     assert "__AVX2__" in macros and "__AVX512F__" not in macros
