@@ -1,4 +1,4 @@
-"""The goal-conditioned PPO experts (Ant-Dir's heading frame, Cheetah-Vel's goal input): the file
+"""The goal-conditioned PPO experts (Ant-Dir's heading frame, Cheetah-Vel's and Cheetah-Dir's goal input): the file
 format, the symmetry, the trainer's entry point, collection with them, and the shipped expert's quality.
 
 Training runs a few hundred steps (the point is the entry point and the file, not the return); the
@@ -19,7 +19,7 @@ from tenet.data import collect, naming, store
 from tenet.errors import TenetError
 from tenet.experts import expert_tag, make_expert
 from tenet.experts.ppo import PPOExpert, load_expert, resolve_ppo_expert, save_expert, shipped_expert_path
-from tenet.experts.ppo_train import PPOConfig, train_ppo
+from tenet.experts.ppo_train import GoalFrameEnvs, PPOConfig, train_ppo
 from tenet.suites import get_suite
 from tenet.suites.locomotion.symmetry import rotate_ant_observations
 
@@ -111,14 +111,30 @@ def test_train_ppo_returns_the_expert_layout_and_refuses_other_suites():
                                                            minibatches=2, hidden=8), progress=False)
     assert [w.shape for w in weights] == [(8, 27), (8,), (8, 8), (8,), (8, 8), (8,)]
     assert summary["steps"] == 256 and obs_rms.mean.shape == (27,) and np.all(obs_rms.var > 0)
-    with pytest.raises(TenetError, match="heading"):
-        train_ppo(get_suite("cheetah-dir"), PPOConfig(total_steps=128, envs=1, rollout_steps=128), progress=False)
+    with pytest.raises(TenetError, match="locomotion suites"):
+        train_ppo(get_suite("mt10"), PPOConfig(total_steps=128, envs=1, rollout_steps=128), progress=False)
     cheetah = get_suite("cheetah-vel")  # goal input: one more input column, the target speed
     weights, obs_rms, _ = train_ppo(cheetah, PPOConfig(total_steps=128, envs=2, rollout_steps=64, epochs=1,
                                                        minibatches=2, hidden=8), progress=False)
     assert weights[0].shape == (8, cheetah.obs_dim + 1) and weights[-1].shape == (cheetah.act_dim,)
     speeds = obs_rms.mean[-1]
     assert 0.075 <= speeds <= 3.0  # the sampled targets lie in the suite's range
+
+
+def test_cheetah_dir_ppo_trains_on_its_two_directions_only():
+    """Cheetah-Dir's goal input is the direction: every training episode runs forward or
+    backward (there is no goal between them), both appear, and the actor takes obs + 1 inputs."""
+    suite = get_suite("cheetah-dir")
+    rng = np.random.default_rng(0)
+    drawn = {suite.sample_training_goal(rng) for _ in range(64)}
+    assert drawn == {1.0, -1.0}
+    envs = GoalFrameEnvs(suite, 3, np.random.default_rng(1), 5)
+    obs = envs.reset()
+    assert obs.shape == (3, suite.obs_dim + 1) and set(obs[:, -1]) <= {1.0, -1.0}
+    assert [env.direction for env in envs.envs] == [int(g) for g in obs[:, -1]]
+    weights, _, summary = train_ppo(suite, PPOConfig(total_steps=128, envs=2, rollout_steps=64, epochs=1,
+                                                     minibatches=2, hidden=8), progress=False)
+    assert weights[0].shape == (8, suite.obs_dim + 1) and summary["steps"] == 128
 
 def test_trainer_entry_point_writes_a_loadable_expert(tmp_path):
     out = tmp_path / "expert.safetensors"
@@ -163,12 +179,13 @@ def test_collection_with_a_ppo_expert_is_tagged_and_labelled_by_it(tmp_path, mon
 
 
 def test_an_expert_the_suite_lacks_is_refused_up_front(tmp_path):
-    with pytest.raises(TenetError, match="only the mppi expert"):
-        expert_tag(get_suite("cheetah-dir"), "ppo")
+    ant = random_expert(tmp_path / "a.safetensors")
+    with pytest.raises(TenetError, match="for ant-dir, not cheetah-dir"):
+        expert_tag(get_suite("cheetah-dir"), str(ant))
     with pytest.raises(TenetError, match="only the metaworld-scripted expert"):
         expert_tag(get_suite("mt10"), "ppo")
     assert expert_tag(get_suite("ant-dir"), "") == expert_tag(get_suite("ant-dir"), "mppi") == ""
-    for argv in (["tenet-collect", "--suite", "cheetah-dir", "--expert", "ppo"],
+    for argv in (["tenet-collect", "--suite", "cheetah-dir", "--expert", str(ant)],
                  ["tenet-train", "--suite", "mt10", "--expert", "ppo", "--out", str(tmp_path / "m.safetensors")]):
         done = subprocess.run(argv, capture_output=True, text=True, timeout=120)
         assert done.returncode == 2 and done.stderr.count("\n") == 1 and "expert" in done.stderr

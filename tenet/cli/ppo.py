@@ -3,6 +3,7 @@ score an expert file's noise-free returns per split (how the shipped one was cho
 
     python -m tenet.cli.ppo --suite ant-dir --steps 1000000 --seed 2 --out ant-dir-expert.safetensors
     python -m tenet.cli.ppo --suite cheetah-vel --steps 1000000 --out cheetah-vel-expert.safetensors
+    python -m tenet.cli.ppo --suite cheetah-dir --steps 1000000 --out cheetah-dir-expert.safetensors
     python -m tenet.cli.ppo --evaluate ppo
 """
 
@@ -24,13 +25,14 @@ from tenet.suites import Suite, get_suite
 
 PROG = "python -m tenet.cli.ppo"
 _ERRORS = ("velocity_abs_error", "heading_abs_error")  # summary keys reported beside the return
-DESCRIPTION = ("PPO expert for Ant-Dir or Cheetah-Vel: one goal-conditioned policy, trained by RL, serves every "
-               "direction or speed.")
+DESCRIPTION = ("PPO expert for Ant-Dir, Cheetah-Vel or Cheetah-Dir: one goal-conditioned policy, trained by RL, "
+               "serves every direction or speed.")
 
 
 @dataclass
 class PPOArgs:
-    suite: str = option("ant-dir", "ant-dir (heading frame) or cheetah-vel (target speed as an input)")
+    suite: str = option("ant-dir", "ant-dir (heading frame), cheetah-vel (target speed as an input) or "
+                                  "cheetah-dir (direction +1/-1 as an input)")
     steps: int = option(PPOConfig.total_steps, "env steps (default 1,000,000)")
     seed: int = option(0, "")
     envs: int = option(PPOConfig.envs, "")

@@ -37,7 +37,7 @@ def _ppo_policy(suite: Suite, kind: str) -> HeadingPolicy | None:
         suite_frame(suite)
     except TenetError:
         raise TenetError(f"suite {suite.name} has only the {suite.expert_name} expert (the PPO expert "
-                         f"serves ant-dir and cheetah-vel; got --expert {kind!r})") from None
+                         f"serves ant-dir, cheetah-vel and cheetah-dir; got --expert {kind!r})") from None
     path = resolve_ppo_expert(suite.name, kind)
     policy = load_expert(path)
     check_expert_fits(suite, policy, str(path))
@@ -46,7 +46,7 @@ def _ppo_policy(suite: Suite, kind: str) -> HeadingPolicy | None:
 
 def expert_tag(suite: Suite, kind: str) -> str:
     """The dataset-name tag of a chosen expert: "" for the suite's default one; for "ppo" or a PPO
-    expert file (Ant-Dir, Cheetah-Vel) "ppo" + the first 10 hex digits of the file's sha256, so
+    expert file (Ant-Dir, Cheetah-Vel, Cheetah-Dir) "ppo" + the first 10 hex digits of the file's sha256, so
     a retrained expert never reuses cached data.  A TenetError for an expert the suite lacks."""
     policy = _ppo_policy(suite, kind)
     return "" if policy is None else "ppo" + policy.sha256[:10]
@@ -56,7 +56,7 @@ def make_expert(suite: Suite, task: str, kind: str = "", prior: Callable[[np.nda
                 prior_iterations: int = 1) -> Expert:
     """The expert for one task of `suite`.
 
-    kind: "" for the suite's default; "ppo" or a PPO expert file for Ant-Dir and Cheetah-Vel.
+    kind: "" for the suite's default; "ppo" or a PPO expert file for the locomotion suites.
     prior (obs -> action, locomotion only) makes the MPPI expert policy-guided, with
     `prior_iterations` planner iterations per step."""
     suite.check_task(task)

@@ -7,8 +7,8 @@ what behaviour cloning needs.  How the goal reaches the actor is the file's `fra
 - "heading" (Ant-Dir): the ant's dynamics and reward are invariant under a rotation about the
   vertical (tenet/suites/locomotion/symmetry.py), so the expert for heading theta is the heading-0
   expert applied to the observation rotated by -theta;
-- "goal-input" (Cheetah-Vel): the goal (the target speed, in the suite's units) is one more input
-  after the observation.
+- "goal-input" (Cheetah-Vel, Cheetah-Dir): the goal (the target speed in m/s, or the direction
+  +1/-1) is one more input after the observation.
 The trainer is experts/ppo_train.py (torch); this module is numpy only, so collection workers
 never import torch.
 
@@ -17,6 +17,7 @@ JSON config in its metadata; loading never unpickles.
 
     python -m tenet.cli.ppo --suite ant-dir --steps 1000000 --seed 2 --out ant-dir-expert.safetensors
     python -m tenet.cli.ppo --suite cheetah-vel --steps 1000000 --out cheetah-vel-expert.safetensors
+    python -m tenet.cli.ppo --suite cheetah-dir --steps 1000000 --out cheetah-dir-expert.safetensors
     python -m tenet.cli.ppo --evaluate ppo      # the shipped expert, noise-free, per split
 """
 
@@ -56,12 +57,11 @@ def frame_input_dim(frame: str, obs_dim: int) -> int:
 
 def suite_frame(suite: Any) -> str:
     """The frame a suite's PPO expert uses; a TenetError for suites PPO does not serve."""
-    if suite.yaw_symmetric:
-        return "heading"
-    if suite.expert_name == "mppi" and getattr(suite, "goal_quantity", None) is not None:
-        return "goal-input"
-    raise TenetError(f"the PPO expert serves locomotion suites whose goal is a heading or a number "
-                     f"(ant-dir, cheetah-vel), not {suite.name}")
+    frame = getattr(suite, "ppo_frame", None)
+    if frame in FRAMES:
+        return frame
+    raise TenetError(f"the PPO expert serves the locomotion suites (ant-dir, cheetah-vel, cheetah-dir), "
+                     f"not {suite.name}")
 
 
 def check_expert_fits(suite: Any, policy: "HeadingPolicy", where: str) -> None:

@@ -70,12 +70,11 @@ class GoalFrameEnvs:
     Cheetah-Vel's with the target speed appended."""
 
     def __init__(self, suite, n: int, rng: np.random.Generator, max_steps: int):
+        self.suite = suite
         self.envs = [suite.env_class() for _ in range(n)]
         self.rng = rng
         self.max_steps = max_steps
         self.frame = suite_frame(suite)
-        goals = [suite.goal(t) for t in suite.task_names]
-        self.goal_range = (min(goals), max(goals))
         self.goal = np.zeros(n)  # heading frame: radians; goal input: the suite's units
         self.t = np.zeros(n, np.int64)
         self.episode_return = np.zeros(n)
@@ -89,7 +88,7 @@ class GoalFrameEnvs:
             self.goal[i] = self.rng.uniform(0.0, 2.0 * math.pi)
             self.envs[i].set_goal(math.degrees(self.goal[i]))
         else:
-            self.goal[i] = self.rng.uniform(*self.goal_range)
+            self.goal[i] = self.suite.sample_training_goal(self.rng)
             self.envs[i].set_goal(self.goal[i])
         obs, _ = self.envs[i].reset(seed=int(self.rng.integers(1 << 31)))
         self.t[i] = 0

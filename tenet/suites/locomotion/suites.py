@@ -171,6 +171,9 @@ class LocomotionSuite(Suite):
     expert_name = "mppi"
     default_episodes = 20  # DESIGN.md 4: cloning MPPI data needs 20-30 trajectories per task ...
     default_dart = 0.2  # ... and DART noise on the executed actions (labels stay clean)
+    ppo_frame = "goal-input"
+    """How the goal reaches a PPO expert's actor (tenet/experts/ppo.py): "heading" (Ant-Dir) or
+    "goal-input" (the goal value appended to the observation)."""
 
     def __init__(self, name: str, goals: list[float], task_names: list[str], test_indices: tuple[int, ...]):
         self.name = name
@@ -187,6 +190,12 @@ class LocomotionSuite(Suite):
 
     def task_name(self, goal: float) -> str:
         raise NotImplementedError
+
+    def sample_training_goal(self, rng: np.random.Generator) -> float:
+        """A goal for one PPO training episode: uniform over the span of the task set's goals, so
+        the expert also serves the goals between the tasks."""
+        goals = list(self._goals.values())
+        return float(rng.uniform(min(goals), max(goals)))
 
     def n_variations(self, task: str, split: str) -> int:
         self.check_task(task)
@@ -284,6 +293,10 @@ class CheetahDirSuite(LocomotionSuite):
         super().__init__("cheetah-dir", list(DIRECTIONS), names, ())
         self.test_tasks = list(names)  # Prompt-DT: train = test
 
+    def sample_training_goal(self, rng: np.random.Generator) -> float:
+        """Forward or backward, equally often: there is no goal between the two."""
+        return float(DIRECTIONS[int(rng.integers(len(DIRECTIONS)))])
+
     def task_name(self, goal: float) -> str:
         if goal not in (1, -1):
             raise TenetError(f"cheetah direction must be +1 or -1 (got {goal!r})")
@@ -305,6 +318,7 @@ class AntDirSuite(LocomotionSuite):
     env_class = AntDirEnv
     descriptions_file = "ant-dir.json"
     yaw_symmetric = True
+    ppo_frame = "heading"
     goal_quantity = "heading"
     quantity_slots = (QuantitySlot("heading", "angle", "deg"),)
 
