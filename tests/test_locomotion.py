@@ -175,7 +175,8 @@ def test_descriptions_filled_counted_and_distinct(name):
             texts = s.descriptions(task, level)
             assert len(texts) >= minimum[level]
             for t in texts:
-                assert "{" not in t and "}" not in t and t.endswith(".")
+                typed = level == "l0" and t == t.lower() and t[-1:].isalpha()  # as a user types one
+                assert "{" not in t and "}" not in t and (t.endswith((".", "?")) or typed)
                 assert t.lower() not in seen, f"{t!r} in {seen.get(t.lower())} and {(task, level)}"
                 seen[t.lower()] = (task, level)
     with pytest.raises(TenetError, match="level"):
@@ -189,7 +190,12 @@ def test_descriptions_carry_the_goal():
     assert all("3.5" in t for t in vel.goal_descriptions(3.5, "l1"))
     texts = " ".join(ant.descriptions("dir-043.2deg", "l0"))
     assert "43.2 degrees" in texts and "north-east" in texts
-    assert all("forward" in t or "ahead" in t or "front" in t for t in get_suite("cheetah-dir").descriptions("dir+1", "l0"))
+    cheetah = get_suite("cheetah-dir")
+    forward, backward = ("forward", "ahead", "front", "head", "positive x", "nose"), \
+        ("backward", "reverse", "rear", "tail", "negative x", "behind", "opposite")
+    for task, named, opposite in (("dir+1", forward, backward), ("dir-1", backward, forward)):
+        for text in (t.lower() for t in cheetah.descriptions(task, "l0")):
+            assert any(w in text for w in named) and not any(w in text for w in opposite), (task, text)
 
 
 @pytest.mark.parametrize("deg,word", [(0, "east"), (90, "north"), (43.2, "north-east"), (180, "west"),

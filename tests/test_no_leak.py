@@ -12,6 +12,8 @@ from tenet.text import load_encoder
 
 NEAR = 0.97
 HELD_OUT = ("l0_test", "l1", "l2")
+PER_TASK_LISTS = ("mt10", "mt50", "cheetah-dir")
+"""suites whose tasks each have their own lists (the others fill one set of templates per goal)"""
 KNOWN_NEAR = {"mt50": 82}
 """MT50's descriptions (written before this rule) still hold 82 held-out sentences within 0.97 of a
 training one (docs/notes/2026-12-18-descriptions.md): the count may only fall, until it is 0."""
@@ -19,7 +21,7 @@ training one (docs/notes/2026-12-18-descriptions.md): the count may only fall, u
 
 def sentences(suite_name: str) -> tuple[list[str], list[str]]:
     suite = get_suite(suite_name)
-    tasks = suite.task_names if suite_name in ("mt10", "mt50") else suite.task_names[:1]
+    tasks = suite.task_names if suite_name in PER_TASK_LISTS else suite.task_names[:1]
     train = [t for task in tasks for t in suite.descriptions(task, "l0")]
     held = [t for task in tasks for level in HELD_OUT for t in suite.descriptions(task, level)]
     return train, held
