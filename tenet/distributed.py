@@ -1,6 +1,7 @@
 """Training under torch.distributed, launched by torchrun: the process group and the step's split.
 
     torchrun --nproc-per-node 2 --standalone -m tenet.cli.train --suite mt10 ...
+    tenet-train --nproc 2 --suite mt10 ...    # the same launch, after the options are checked here
 
 Each rank draws the step's tasks, sentences and states from the same seeded RNG, so every rank
 knows the whole global batch. The split follows the model: the hypernetwork (text -> theta, ~64 x
@@ -15,8 +16,11 @@ not: Adam amplifies the last-bit differences of near-zero gradients. Rank 0 alon
 checkpoint, the log lines and the progress bar.
 
 Only a process started by torchrun (WORLD_SIZE, RANK and LOCAL_RANK in its environment) imports
-torch.distributed: the single-process path neither pays for it nor changes. gloo on CPU, nccl with
-`--device cuda` (one GPU per rank, cuda:LOCAL_RANK).
+torch.distributed, or `launch` (`tenet-train --nproc`): the single-process path neither pays for it nor
+changes. gloo on CPU, nccl with `--device cuda` (one GPU per rank, cuda:LOCAL_RANK). `launch` runs
+torchrun's own code (torch.distributed.run) in this process once the options are known good, so a
+launch that cannot work ends in one line and exit 2 before any process starts, where torchrun
+itself would start the ranks, watch each exit 2 and exit 1.
 """
 
 from __future__ import annotations
@@ -100,12 +104,37 @@ def current() -> Group | None:
     return _current
 
 
-def check_launch(tasks_per_step: int) -> None:
-    """Refuse a launch the step cannot be split over: more processes than tasks per step."""
-    world = env_world_size()
-    if world > tasks_per_step:
-        raise TenetError(f"torchrun started {world} processes but a step has only {tasks_per_step} tasks: use at "
-                         f"most {tasks_per_step} processes (--nproc-per-node) or raise --tasks-per-step")
+def check_launch(tasks_per_step: int, nproc: int | None = None) -> None:
+    """Refuse a launch the step cannot be split over: more processes than tasks per step, whether
+    torchrun started them or `--nproc` is about to (nproc)."""
+    if nproc is None:
+        world = env_world_size()
+        if world > tasks_per_step:
+            raise TenetError(f"torchrun started {world} processes but a step has only {tasks_per_step} tasks: use "
+                             f"at most {tasks_per_step} processes (--nproc-per-node) or raise --tasks-per-step")
+        return
+    if nproc < 1:
+        raise TenetError(f"--nproc must be at least 1 (got {nproc})")
+    if nproc > tasks_per_step:
+        raise TenetError(f"--nproc {nproc}: a step has only {tasks_per_step} tasks to split: use at most "
+                         f"{tasks_per_step} processes or raise --tasks-per-step")
+
+
+def launch(nproc: int, module: str, args: list[str]) -> int:
+    """`torchrun --nproc-per-node nproc --standalone -m module args` in this process; -> exit code
+    (0, or the first failed rank's: 2 when it refused, in its own one line)."""
+    from torch.distributed.elastic.multiprocessing.api import SignalException
+    from torch.distributed.elastic.multiprocessing.errors import ChildFailedError
+    from torch.distributed.run import parse_args, run
+
+    try:
+        run(parse_args(["--nproc-per-node", str(nproc), "--standalone", "-m", module, *args]))
+    except ChildFailedError as exc:
+        _, failure = exc.get_first_failure()
+        return failure.exitcode if failure.exitcode > 0 else 1
+    except SignalException as exc:  # Ctrl-C or a kill: the launcher stopped the ranks
+        return 128 + int(exc.sigval)
+    return 0
 
 
 def setup(device: str = "cpu") -> Group | None:

@@ -16,6 +16,9 @@ achieved against instructed velocity (recipes/plot.py).  Ant-Dir also reports th
 each episode, the direction of the torso's displacement from its first to its last step, and its
 angle to the task's heading (mean over the episodes): it tells a policy that walks the wrong way
 from one that stands.
+
+Cells run inline, on `--workers` spawned processes, or as Ray tasks (`--ray`, tenet/ray_backend.py),
+with the same numbers: every cell carries its own seeds.
 """
 
 from __future__ import annotations
@@ -25,18 +28,20 @@ import multiprocessing as mp
 import os
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
+from pathlib import Path
 from typing import Callable, Iterable
 
 import numpy as np
 from tqdm import tqdm
 
+from tenet import ray_backend
 from tenet.checkpoint import Checkpoint, load_checkpoint
 from tenet.cli import warn
 from tenet.cli.options import option
 from tenet.errors import TenetError
-from tenet.paths import check_output_path, write_atomic
+from tenet.paths import cache_dir, check_output_path, write_atomic
 from tenet.policy import TorchPolicy
 from tenet.quantities import describe, reading_notes
 from tenet.recipes.plot import check_plot_path
@@ -145,7 +150,9 @@ class EvalArgs:
     ood_velocity: float | None = option(None, f"cheetah-vel: also score this out-of-distribution target speed, m/s, "
                                               f"reported apart (default: {OOD_VELOCITY} with --plot, else none)")
     threads: int = option(1, "torch threads per process (default: 1)")
-    workers: int = option(1, "evaluation processes, one task at a time each (default: 1)")
+    workers: int = option(1, "evaluation processes, one task at a time each (default: 1; not used with --ray)")
+    ray: str | None = option(None, ray_backend.HELP + "; the same results as the pool's",
+                             nargs="?", const=ray_backend.LOCAL, metavar="ADDRESS")
 
 
 def trained_tasks(ckpt, suite) -> list[str]:
@@ -166,6 +173,8 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
         raise TenetError("--backend c needs the exporter (tenet.codegen), which this caller did not hand in")
     if args.json:
         check_output_path(args.json, "--json")
+    if args.ray is not None:
+        ray_backend.check(args.ray)
     limit_threads(args.threads)
     levels = parse_levels(args.levels)
     ckpt = load_checkpoint(args.checkpoint)
@@ -211,7 +220,7 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
         return Job(level=level, task=task, texts=texts, embeddings=encoder.embed(texts, prog=PROG),
                    episodes=args.episodes, seed=args.seed, checkpoint=str(ckpt.path), suite=suite.name,
                    precision=args.precision, c_policy=c_policy if args.backend == "c" else None,
-                   progress=args.workers == 1, **extra)
+                   progress=args.workers == 1 and args.ray is None, **extra)
 
     jobs = [job(level, task, per_task[task], instructed=instructed(task, per_task[task]))
             for level, per_task in sentence_sets.items() for task in tasks]
@@ -220,7 +229,9 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
                      instructed=float(ood), extrapolation=True) for level in sentence_sets]
     results: dict = {"levels": {lvl: {"per_task": {}, "detail": {}} for lvl in sentence_sets}}
     started = time.time()
-    for job_, detail in zip(jobs, _map(run_job, jobs, args.workers, args.threads)):
+    runs = (_map(run_job, jobs, args.workers, args.threads) if args.ray is None
+            else _map_ray(jobs, args.threads, args.ray, ckpt))
+    for job_, detail in zip(jobs, runs):
         cell = results["levels"][job_.level]
         if job_.extrapolation:
             cell.setdefault("extrapolation", {})[job_.task] = detail
@@ -264,7 +275,7 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
             "checkpoint": str(ckpt.path), "checkpoint_sha256": ckpt.sha256, "suite": suite.name,
             "encoder": encoder.id, "levels": list(sentence_sets), "episodes": args.episodes,
             "seed": args.seed, "train_seed": ckpt.config.get("train_args", {}).get("seed"), "backend": args.backend, "precision": args.precision, "split": "test",
-            "workers": args.workers,
+            "workers": args.workers, **({"ray": args.ray} if args.ray is not None else {}),
             "quantities": [s.name for s in ckpt.quantity_slots] or "off", "grounding": variant(ckpt),
             "instruction": args.instruction, "task": args.task,
             "command": command,
@@ -364,6 +375,31 @@ def _map(fn, jobs: list, workers: int, threads: int):
 def _init_worker(parent_pid: int, threads: int) -> None:
     die_with_parent(parent_pid)
     limit_threads(threads)
+
+
+def _map_ray(jobs: list[Job], threads: int, address: str, ckpt: Checkpoint):
+    """`run_job` over the jobs in order, as Ray tasks of `threads` cores each (ray_backend.LOCAL or a
+    cluster's address): the same numbers as inline or on the pool (each job carries its seeds)."""
+    with ray_backend.session(address):
+        blob = ray_backend.put(ckpt.path.read_bytes())  # once, for nodes that lack the file
+        yield from ray_backend.ordered(_ray_job, [(job, threads, ckpt.sha256, blob) for job in jobs], num_cpus=threads)
+
+
+def _ray_job(job: Job, threads: int, sha256: str, checkpoint: bytes) -> dict:
+    """Ray side of `run_job`: the driver's checkpoint file where this node has it, else its bytes
+    (shipped once per evaluation) stored in this node's cache under their SHA-256."""
+    limit_threads(threads)
+    path = Path(job.checkpoint)
+    try:
+        here = path.is_file() and _checkpoint(str(path)).sha256 == sha256
+    except TenetError:  # another file, not a checkpoint, at that path on this node
+        here = False
+    if not here:
+        path = cache_dir() / "checkpoints" / f"{sha256}.safetensors"
+        if not path.is_file():
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_atomic(path, checkpoint, "checkpoint copy")
+    return run_job(replace(job, checkpoint=str(path)))
 
 
 def _compared(c_policy, torch_policy: Policy, max_delta: dict) -> Policy:

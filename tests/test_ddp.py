@@ -1,4 +1,5 @@
-"""tenet-train under torchrun (tenet/distributed.py): 2 processes train what 1 process trains."""
+"""tenet-train under torchrun (tenet/distributed.py): 2 processes train what 1 process trains, launched
+by torchrun or by `tenet-train --nproc`."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from safetensors import safe_open
 
 from tenet import distributed
 from tenet.cli.train import main as train_main
+from tenet.cli.train import without_nproc
 
 TINY = ["--suite", "mt10", "--tasks", "reach-v3,drawer-close-v3", "--episodes", "1", "--batch-per-task", "64",
         "--eval-every", "0", "--workers", "1", "--no-progress", "--threads", "1"]
@@ -32,11 +34,20 @@ def tensors(path) -> dict[str, np.ndarray]:
 
 
 def torchrun(nproc: int, argv: list[str]) -> subprocess.CompletedProcess:
-    env = {k: v for k, v in os.environ.items() if k not in ("WORLD_SIZE", "RANK", "LOCAL_RANK")}
-    env["OMP_NUM_THREADS"] = "1"
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", str(nproc), "--standalone",
            "-m", "tenet.cli.train", *argv]
-    return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    return launcher(cmd)
+
+
+def tenet_train(argv: list[str], cwd=None) -> subprocess.CompletedProcess:
+    """The console script's entry point in a fresh interpreter (tenet-train itself)."""
+    return launcher([sys.executable, "-c", "from tenet.cli.train import main; main()", *argv], cwd)
+
+
+def launcher(cmd: list[str], cwd=None) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if k not in ("WORLD_SIZE", "RANK", "LOCAL_RANK")}
+    env["OMP_NUM_THREADS"] = "1"
+    return subprocess.run(cmd, env=env, cwd=cwd, capture_output=True, text=True, timeout=600)
 
 
 GROUNDED = ["--grounding", "contrastive", "--ground-window", "10", "--ground-width", "64", "--ground-layers", "2",
@@ -78,6 +89,56 @@ def test_torchrun_with_more_processes_than_tasks_is_refused_once(tmp_path):
     assert done.returncode != 0 and "exitcode  : 2" in done.stderr
     assert done.stderr.count("tenet-train: error: torchrun started 3 processes but a step has only 2 tasks") == 1
     assert list(tmp_path.iterdir()) == []
+
+
+def test_nproc_trains_what_torchrun_trains(tmp_path):
+    one = tmp_path / "one.safetensors"
+    assert run([*TINY, *STEPS, "--out", str(one)]) == 0
+    two_dir = tmp_path / "two"
+    two_dir.mkdir()
+    two = two_dir / "two.safetensors"
+    done = tenet_train(["--nproc", "2", *TINY, *STEPS, "--out", str(two)])
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert [p.name for p in two_dir.iterdir()] == ["two.safetensors"]
+    assert done.stdout.count("wrote ") == 1 and "2 processes (gloo)" in done.stdout
+    a, b = tensors(one), tensors(two)
+    assert a.keys() == b.keys()
+    assert max(float(np.abs(a[k].astype(np.float64) - b[k]).max()) for k in a) <= 1e-5
+    with safe_open(str(two), framework="np") as f:
+        config = json.loads(f.metadata()["tenet_config"])
+    # the ranks ran the torchrun route's command line: the checkpoint records that very command
+    assert config["command"] == " ".join(["torchrun --nproc-per-node 2 -m tenet.cli.train", *TINY, *STEPS,
+                                          "--out", str(two)])
+    assert "nproc" not in config["train_args"]
+
+
+@pytest.mark.parametrize("extra,message", [
+    (["--nproc", "3"], "--nproc 3: a step has only 2 tasks to split: use at most 2 processes"),
+    (["--nproc", "0"], "--nproc must be at least 1 (got 0)"),
+    (["--nproc", "2", "--task-loss-norm", "running"], "--task-loss-norm running is not supported under torchrun or "
+                                                      "--nproc"),
+])
+def test_a_bad_nproc_is_one_line_exit_2_before_any_process_starts(tmp_path, monkeypatch, extra, message):
+    monkeypatch.setenv("TENET_CACHE", str(tmp_path / "cache"))
+    done = tenet_train([*TINY, *extra], cwd=tmp_path)  # no --out: runs/ would appear here
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(lines) == 1 and message in lines[0], done.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_nproc_under_torchrun_is_refused(as_rank, tmp_path, capsys):
+    as_rank(0, 2)
+    assert run([*TINY, "--nproc", "2", "--out", str(tmp_path / "never.safetensors")]) == 2
+    assert "--nproc launches torchrun itself" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("words,left", [
+    (["--nproc", "2", "--suite", "mt10"], ["--suite", "mt10"]),
+    (["--suite", "mt10", "--nproc=2", "--no-progress"], ["--suite", "mt10", "--no-progress"]),
+    (["--npr", "2", "--tasks", "a,b"], ["--tasks", "a,b"]),  # an abbreviation argparse accepted
+])
+def test_the_ranks_get_the_command_line_less_nproc(words, left):
+    assert without_nproc(words) == left
 
 
 @pytest.fixture

@@ -3,6 +3,7 @@
     tenet-collect --suite mt10 --episodes 40 --dart 0.0 --seed 0 --workers 2 [--tasks a,b]
     tenet-collect --suite cheetah-vel            # the suite's defaults: 20 episodes, DART 0.2
     tenet-collect --suite ant-dir --expert ppo   # the heading-frame PPO expert instead of MPPI
+    tenet-collect --suite mt50 --ray [ADDRESS]   # shards as Ray tasks: a local Ray, or a cluster's head
 
 Episodes and DART noise default to the suite's (Meta-World 40 / 0.0, locomotion 20 / 0.2). The
 summary reports expert success per task, or mean return per task for return-only suites.
@@ -15,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tenet import ray_backend
 from tenet.cli import run_main
 from tenet.cli.options import option, parse
 from tenet.data.collect import collect
@@ -32,11 +34,13 @@ class CollectArgs:
     dart: float | None = option(None, "std of the Gaussian noise added to executed actions; labels stay clean "
                                       "(default: the suite's, 0 Meta-World, 0.2 locomotion)")
     seed: int = option(0, "noise seed (default 0)")
-    workers: int = option(2, "processes, one task per job (default 2)")
+    workers: int = option(2, "processes, one task per job (default 2; not used with --ray)")
     tasks: str | None = option(None, "comma-separated task subset (default: the suite's training tasks)")
     expert: str = option("", "demonstrator: the suite's own by default (Meta-World scripted, locomotion MPPI); "
                              "ant-dir and cheetah-vel also take 'ppo' (the shipped PPO expert) or a PPO expert file")
     no_progress: bool = option(False, "no progress bar", action="store_true")
+    ray: str | None = option(None, ray_backend.HELP + "; the shards are the same bytes as the pool's",
+                             nargs="?", const=ray_backend.LOCAL, metavar="ADDRESS")
 
 
 def _main(argv: list[str] | None) -> int:
@@ -50,7 +54,7 @@ def _main(argv: list[str] | None) -> int:
     episodes, dart = suite.collection(args.episodes, args.dart)
     t0 = time.perf_counter()
     did = collect(suite, episodes, dart, args.seed, tasks, workers=args.workers,
-                  progress=not args.no_progress, expert=args.expert)
+                  progress=not args.no_progress, expert=args.expert, ray=args.ray)
     seconds = time.perf_counter() - t0
     demos = read_dataset(did, suite, only_success=False)
     if suite.metric == "return":

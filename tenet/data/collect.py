@@ -8,6 +8,8 @@ suites (Meta-World) keep successful ones, return suites (locomotion, `suite.metr
 keep every episode (`only_success=None`, the default, asks the suite). DART:
 the executed action is clip(label + N(0, sigma^2), -1, 1) from a per-task seeded RNG, while the
 stored label stays the clean expert action clipped to [-1, 1].  Storage and its layout: store.py.
+Tasks run inline, on a pool of spawned workers, or as Ray tasks (`ray=`, tenet/ray_backend.py), with
+the same shards, byte for byte, whichever ran them.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import os
 import queue
 import time
 import zlib
+from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +27,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from tenet import ray_backend
 from tenet.data.naming import dataset_id, resolve_tasks, shard_dir
 from tenet.data.store import SHARD_FORMAT, SHARD_TEMPORARY, Demos, assemble, dataset_path, read_dataset, use_local_minari, write_npz_atomic
 from tenet.errors import TenetError
@@ -102,6 +106,19 @@ def collect_task(suite_name: str, task: str, episodes: int, dart_sigma: float, s
     (obs -> action, picklable) guides the expert (locomotion's policy-guided MPPI) with
     `prior_iterations` planner iterations per step; `expert_choice` names an expert other than the
     suite's default (Ant-Dir: "ppo" or a PPO expert file)."""
+    arrays, summary = task_shard(suite_name, task, episodes, dart_sigma, seed, prior, prior_iterations,
+                                 expert_choice, on_episode)
+    if shard is not None:
+        write_npz_atomic(Path(shard), arrays)
+    return summary
+
+
+def task_shard(suite_name: str, task: str, episodes: int, dart_sigma: float, seed: int, prior=None,
+               prior_iterations: int = 1, expert_choice: str = "",
+               on_episode=None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """One task's shard arrays and its summary, written by the caller (`collect_task`, or the Ray
+    driver, so a worker killed mid-task never leaves a shard). The arrays hold no clock reading:
+    the same seeds give the same shard bytes (store.write_npz) however the task was run."""
     suite = get_suite(suite_name)
     expert = make_expert(suite, task, expert_choice, prior=prior, prior_iterations=prior_iterations)
     rng = task_rng(seed, task)
@@ -126,16 +143,13 @@ def collect_task(suite_name: str, task: str, episodes: int, dart_sigma: float, s
         "format": np.asarray(SHARD_FORMAT),
         "obs_len": np.asarray([len(e["obs"]) for e in eps], np.int64),
         "variation": np.asarray(variations, np.int64),
-        "seconds": np.asarray(seconds),
     }
     for key in ("obs", "label", "action", "reward", "success", "terminated", "truncated"):
         arrays[key] = np.concatenate([e[key] for e in eps])
-    if shard is not None:
-        write_npz_atomic(Path(shard), arrays)
     steps = int(arrays["obs_len"].sum() - len(eps))
     ok = float(np.mean([e["success"].max() > 0 for e in eps]))
     ret = float(np.mean([e["reward"].sum() for e in eps]))
-    return {"task": task, "success": ok, "mean_return": ret, "steps": steps, "seconds": seconds}
+    return arrays, {"task": task, "success": ok, "mean_return": ret, "steps": steps, "seconds": seconds}
 
 
 _REPORTS: Any = None  # a worker's queue for finished episodes (set by _init_worker; None: no bar)
@@ -170,11 +184,15 @@ class Guide:
 
 def collect(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: int = 0,
             tasks: list[str] | None = None, workers: int = 1, progress: bool = True,
-            guide: Guide | None = None, expert: str = "") -> str:
+            guide: Guide | None = None, expert: str = "", ray: str | None = None) -> str:
     """Make sure the dataset exists (collect missing shards, assemble); return its Minari id.
-    `expert`: "" for the suite's default expert, else one the suite offers (`tenet.experts.expert_tag`)."""
+    `expert`: "" for the suite's default expert, else one the suite offers (`tenet.experts.expert_tag`).
+    `ray`: run the missing shards as Ray tasks (ray_backend.LOCAL or a cluster address) instead of
+    on `workers` processes; the shards are the same bytes."""
     s = as_suite(suite)
     _check_args(episodes_per_task, dart_sigma, workers)
+    if ray is not None:
+        ray_backend.check(ray)
     chosen = resolve_tasks(s, tasks)
     tag = guide.tag if guide is not None else ""
     expert_tag = suite_expert_tag(s, expert)
@@ -191,16 +209,19 @@ def collect(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed: i
     remove_abandoned(shards, SHARD_TEMPORARY)  # shards half-written by a killed worker
     missing = [t for t in chosen if not (shards / f"{t}.npz").exists()]
     if missing:
-        _collect_shards(s.name, missing, episodes_per_task, float(dart_sigma), int(seed), shards,
-                        workers, progress, total_tasks=len(chosen),
-                        guide=guide, expert=expert if expert_tag else "")
+        # Ray is joined before the bar shows (a refusal stays one line), and only when shards are missing
+        with ray_backend.session(ray) if ray is not None else nullcontext():
+            _collect_shards(s.name, missing, episodes_per_task, float(dart_sigma), int(seed), shards,
+                            workers, progress, total_tasks=len(chosen),
+                            guide=guide, expert=expert if expert_tag else "", ray=ray)
     assemble(minari, s, did, chosen, shards, episodes_per_task, dart_sigma, seed, tag, expert_tag)
     return did
 
 
 def _collect_shards(suite_name: str, tasks: list[str], episodes: int, sigma: float, seed: int,
                     shards: Path, workers: int, progress: bool, total_tasks: int,
-                    guide: Guide | None = None, expert: str = "") -> None:
+                    guide: Guide | None = None, expert: str = "", ray: str | None = None) -> None:
+    """Collect the shards of `tasks` (inline, on `workers` processes, or on the Ray session `ray` names)."""
     by_return = get_suite(suite_name).metric == "return"
     # The bar counts episodes (its ETA is episodes left / observed rate); the postfix shows the
     # last finished task's success rate, or its mean return for return-only suites.
@@ -221,7 +242,9 @@ def _collect_shards(suite_name: str, tasks: list[str], episodes: int, sigma: flo
              None if guide is None else guide.priors[t], 1 if guide is None else guide.iterations, expert)
             for t in tasks]
     try:
-        if workers <= 1 or len(jobs) == 1:
+        if ray is not None:
+            _collect_ray(jobs, bar, postfix)
+        elif workers <= 1 or len(jobs) == 1:
             for job in jobs:
                 postfix(collect_task(*job, on_episode=lambda task, ok: bar.update(1)))
         else:
@@ -253,6 +276,23 @@ def _collect_parallel(jobs: list[tuple], workers: int, progress: bool, bar, post
                     h.get()  # re-raises the worker's exception here
         _drain(q, bar, timeout=0.0)
         bar.update(bar.total - bar.n)  # without a queue (no progress) nothing ticked
+
+
+def _collect_ray(jobs: list[tuple], bar, postfix) -> None:
+    """One Ray task per task (inside a ray_backend.session); the driver writes each returned shard
+    (atomically), so a worker killed mid-task leaves nothing and Ray reruns its task. The bar moves
+    a task's episodes at a time."""
+    for i, (arrays, summary) in ray_backend.unordered(_ray_task_shard, jobs):
+        _, _, episodes, _, _, shard, *_ = jobs[i]
+        write_npz_atomic(Path(shard), arrays)
+        bar.update(episodes)
+        postfix(summary)
+
+
+def _ray_task_shard(suite_name: str, task: str, episodes: int, sigma: float, seed: int, shard: str, prior,
+                    prior_iterations: int, expert: str) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Ray side of a collection job (the pool's job tuple): the shard's arrays, not the file."""
+    return task_shard(suite_name, task, episodes, sigma, seed, prior, prior_iterations, expert)
 
 
 def _drain(q, bar, timeout: float) -> None:

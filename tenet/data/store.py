@@ -29,9 +29,10 @@ import os
 import shutil
 import tempfile
 import warnings
+import zipfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import gymnasium as gym
 import minari
@@ -48,6 +49,7 @@ from tenet.workers import remove_abandoned, temporary_prefix
 
 SHARD_FORMAT = 1
 SHARD_TEMPORARY = ".tmp-"  # a shard being written: .tmp-<pid>-<task>....tmp
+ZIP_DATE = (1980, 1, 1, 0, 0, 0)  # the zip format's earliest date, in every shard entry
 
 
 def minari_root() -> Path:
@@ -78,15 +80,26 @@ class Demos:
 
 
 def write_npz_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """Write a shard under a temporary name, then rename it: a shard that exists is complete."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=temporary_prefix(SHARD_TEMPORARY) + path.stem, suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)
+            write_npz(fh, arrays)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def write_npz(fh: BinaryIO, arrays: dict[str, np.ndarray]) -> None:
+    """np.savez's layout (np.load reads it), with a fixed date in every zip entry: the same arrays give
+    the same bytes, whichever run, process or Ray worker collected them (np.savez stamps the clock)."""
+    with zipfile.ZipFile(fh, mode="w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for key, value in arrays.items():
+            entry = zipfile.ZipInfo(f"{key}.npy", date_time=ZIP_DATE)
+            with zf.open(entry, "w", force_zip64=True) as out:  # force_zip64 as np.savez (gh-10776)
+                np.lib.format.write_array(out, np.asanyarray(value), allow_pickle=False)
 
 
 def shard_episodes(path: Path) -> list[dict[str, np.ndarray]]:
