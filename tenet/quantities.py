@@ -9,6 +9,10 @@ deterministically: digits or simple number words ("one point five", "ninety"), s
 (`QuantitySlot`: the heading of Ant-Dir, the speed of Cheetah-Vel, the goal x, y, z of ML1); the
 values, in the suite's units, become a small feature vector (Fourier features, fixed slot order)
 that the hypernetwork's projection sees beside the embedding (`tenet-train --quantities on`).
+
+A direction along the suite's axis (Cheetah-Dir: +1 forward, -1 backward) is read the same way,
+from direction words and phrases instead of numbers ("backwards", "in reverse", "nose first",
+"toward negative x"): the encoder puts a sentence and its opposite twin almost on top of each other.
 """
 
 from __future__ import annotations
@@ -21,9 +25,13 @@ import numpy as np
 
 from tenet.errors import TenetError
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 """Of the quantity spec a checkpoint records; a newer one is refused with one line."""
-KINDS = ("speed", "angle", "length")
+KINDS = ("speed", "angle", "length", "direction")
+KIND_VERSION = {"direction": 2}
+"""The spec version a kind first appeared in: a spec is written with the lowest version that can
+read it, so checkpoints of the older kinds stay version 1 (older TeNets load them) and one with a
+direction is refused by an older TeNet with its one-line "upgrade TeNet"."""
 FREQUENCIES = (1, 2, 4, 8)  # Fourier features of a range-normalised scalar: sin/cos(pi f u)
 HARMONICS = (1, 2, 3, 4)  # of an angle: cos/sin(k theta)
 
@@ -55,6 +63,8 @@ class QuantitySlot:
 
     @property
     def feature_dim(self) -> int:
+        if self.kind == "direction":
+            return 2  # presence bit, the sign
         return 1 + 2 * len(HARMONICS) if self.kind == "angle" else 2 + 2 * len(FREQUENCIES)
 
 
@@ -76,7 +86,8 @@ _TO_BASE = {  # unit as written (lower case) -> (kind, factor to the base unit)
     "m": ("length", 1.0), "metres": ("length", 1.0), "meters": ("length", 1.0), "metre": ("length", 1.0),
     "meter": ("length", 1.0),
 }
-SUITE_UNITS = {"m/s": ("speed", 1.0), "deg": ("angle", 1.0), "cm": ("length", 0.01), "m": ("length", 1.0)}
+SUITE_UNITS = {"m/s": ("speed", 1.0), "deg": ("angle", 1.0), "cm": ("length", 0.01), "m": ("length", 1.0),
+               "sign": ("direction", 1.0)}  # sign: +1 along the suite's axis (forward), -1 against it
 _UNIT_RE = "|".join(re.escape(u) for u in sorted(_TO_BASE, key=len, reverse=True))
 # a unit right after a number: optional space, closing bracket ("(1, 2, 3) cm") or hyphen ("90-degree")
 _UNIT_AFTER = re.compile(rf"\s*[)\]]?\s*-?\s*({_UNIT_RE})(?![a-z])", re.IGNORECASE)
@@ -201,6 +212,67 @@ def parse_quantities(sentence: str) -> list[Quantity]:
     return [Quantity(kind, n.value * factor, label, n.text) for n, kind, factor, label in out]
 
 
+# ---- directions ---------------------------------------------------------------------------------
+
+# Whole words and phrases only (a space in a phrase matches spaces or hyphens), and only forms that
+# mean the direction wherever they stand: "back" alone ("turn back", "get back up") and "head" alone
+# (the verb) are left out.  Matches do not overlap and the leftmost wins, so "the opposite way it
+# faces" is one backward phrase and not also the forward "the way it faces".
+_FACING = r"(?:faces|facing|points|pointing)"
+_BEARER = r"(?:it|you|the cheetah|the robot|the body|the animal)"
+_WHOSE = r"(?:its|the|your|the cheetah['’]s|the robot['’]s)"
+FORWARD_PHRASES = (
+    rf"(?:the )?(?:way|direction) (?:that )?(?:{_BEARER}|{_WHOSE} (?:head|nose)) (?:is )?{_FACING}",
+    rf"{_WHOSE} (?:head|nose) (?:is )?{_FACING}",
+    r"nose first", r"head first", r"headfirst",
+    r"(?:to|toward|towards|for) the front", r"frontwards?",
+    r"forwards?", r"ahead", r"onwards?",
+    r"(?:positive|increasing) x", r"\+\s?x",
+)
+BACKWARD_PHRASES = (
+    rf"(?:the )?opposite (?:way|direction)(?: (?:from|to|of) (?:the way|the direction|where))?"
+    rf"(?: (?:that )?{_BEARER} (?:is )?{_FACING})?",
+    rf"opposite (?:from|to|of) (?:the way|the direction|where) (?:that )?{_BEARER} (?:is )?{_FACING}",
+    rf"{_WHOSE} tail (?:is )?{_FACING}",
+    r"tail first", r"rear first",
+    r"(?:to|toward|towards|for) the (?:rear|back)", r"rearwards?",
+    r"backwards?", r"in reverse", r"revers(?:e|es|ing)", r"retreat(?:s|ing)?", r"backpedal(?:s|ing|ling)?",
+    r"behind",
+    r"(?:negative|decreasing) x", r"[-\u2212]\s?x",
+)
+# set phrases that hold a direction word without meaning a direction of travel
+IDIOMS = (
+    r"go(?:es)? ahead and", r"ahead of (?:time|schedule)", r"look(?:s|ed|ing)? forward to",
+    r"(?:leave|leaves|leaving|left)\b[^.,;!?]{0,40}?\bbehind", r"(?:fall|falls|falling|fell) behind",
+    r"behind schedule",
+)
+
+
+def _phrase_re(phrases: tuple[str, ...]) -> str:
+    return "|".join(p.replace(" ", r"[\s-]+") for p in phrases)
+
+
+_DIRECTION_RE = re.compile(
+    rf"(?<!\w)(?:(?P<fwd>{_phrase_re(FORWARD_PHRASES)})|(?P<bwd>{_phrase_re(BACKWARD_PHRASES)}))(?![\w])",
+    re.IGNORECASE)
+_IDIOM_RE = re.compile(rf"\b(?:{_phrase_re(IDIOMS)})\b", re.IGNORECASE)
+
+
+# a negator right before a direction phrase, at most one word between ("never in reverse", "don't
+# run backward", "rather than forward"), takes that phrase out; "never stop running forward" keeps it
+NEGATORS = (r"not", r"never", r"no", r"nor", r"\w+n['’]t", r"dont", r"instead of", r"rather than", r"without",
+            r"avoid(?:ing)?")
+_NEGATED_RE = re.compile(rf"(?<!\w)(?:{_phrase_re(NEGATORS)})(?:[\s-]+[\w'’]+)?[\s-]+$", re.IGNORECASE)
+
+
+def parse_directions(sentence: str) -> list[Quantity]:
+    """Every direction phrase of `sentence` in order, less negated ones: +1 forward, -1 backward
+    (kind "direction")."""
+    masked = _IDIOM_RE.sub(lambda m: " " * len(m.group(0)), sentence)  # same length: texts keep their place
+    return [Quantity("direction", 1.0 if m.group("fwd") else -1.0, "", sentence[m.start():m.end()])
+            for m in _DIRECTION_RE.finditer(masked) if not _NEGATED_RE.search(masked[:m.start()])]
+
+
 # ---- slots and features ---------------------------------------------------------------------------
 
 def read_slots(sentence: str, slots: tuple[QuantitySlot, ...]) -> np.ndarray:
@@ -208,11 +280,16 @@ def read_slots(sentence: str, slots: tuple[QuantitySlot, ...]) -> np.ndarray:
 
     A slot with a label takes the number with that label, else the next unlabelled number of its
     kind in order ("(10, 85, 20) cm" fills x, y, z); a slot without one takes the sentence's one
-    number of its kind (two different ones are an error), or its one bare number."""
-    found = parse_quantities(sentence)
+    number of its kind (two different ones are an error), or its one bare number.  A direction slot
+    takes the sentence's direction words (both directions named are an error)."""
+    numbers = [s for s in slots if s.kind != "direction"]
+    found = parse_quantities(sentence) if numbers else []
     values = np.full(len(slots), np.nan)
     used: set[int] = set()
     for i, slot in enumerate(slots):
+        if slot.kind == "direction":
+            values[i] = _read_direction(sentence, slot)
+            continue
         factor = SUITE_UNITS[slot.unit][1]
         if slot.label:
             picks = [k for k, q in enumerate(found) if q.label == slot.label and q.kind in (slot.kind, "")]
@@ -237,13 +314,25 @@ def read_slots(sentence: str, slots: tuple[QuantitySlot, ...]) -> np.ndarray:
     return values
 
 
+def _read_direction(sentence: str, slot: QuantitySlot) -> float:
+    """+1 or -1, NaN where the sentence names no direction; both named is an error, as two speeds are."""
+    found = parse_directions(sentence)
+    if len({q.value for q in found}) > 1:
+        first = found[0]
+        other = next(q for q in found if q.value != first.value)
+        shown = f"{first.text} and {other.text}"
+        raise QuantityError(f"two different {slot.name} values ({shown}) in {sentence!r}")
+    return found[0].value if found else math.nan
+
+
 def feature_dim(slots: tuple[QuantitySlot, ...]) -> int:
     return sum(s.feature_dim for s in slots)
 
 
 def features(values: np.ndarray, slots: tuple[QuantitySlot, ...]) -> np.ndarray:
     """(n, n_slots) slot values -> (n, feature_dim) float32: per slot a presence bit, then for an
-    angle cos/sin of its harmonics, for a scalar its range-normalised value u and sin/cos(pi f u).
+    angle cos/sin of its harmonics, for a direction its sign, for a scalar its range-normalised
+    value u and sin/cos(pi f u).
 
     u is clipped to the training range [0, 1]: a number beyond it (which gets the extrapolation
     warning) asks for the nearest trained behaviour, e.g. the fastest trained speed, instead of
@@ -254,7 +343,9 @@ def features(values: np.ndarray, slots: tuple[QuantitySlot, ...]) -> np.ndarray:
         v = values[:, j]
         present = np.isfinite(v)
         x = np.where(present, v, 0.0)
-        if slot.kind == "angle":
+        if slot.kind == "direction":
+            block = np.stack([np.ones(len(x)), np.sign(x)], axis=1)
+        elif slot.kind == "angle":
             theta = np.radians(x)[:, None] * np.asarray(HARMONICS)
             block = np.concatenate([np.ones((len(x), 1)), np.cos(theta), np.sin(theta)], axis=1)
         else:
@@ -273,7 +364,8 @@ def sentence_features(sentences: list[str], slots: tuple[QuantitySlot, ...]) -> 
 
 
 def fitted_slots(slots: tuple[QuantitySlot, ...], sentences: list[str]) -> tuple[QuantitySlot, ...]:
-    """The slots with low/high set to the range the training sentences span (angles: 0..360)."""
+    """The slots with low/high set to the range the training sentences span (angles: 0..360,
+    directions: -1..1)."""
     values = np.stack([read_slots(s, slots) for s in sentences])
     out = []
     for j, slot in enumerate(slots):
@@ -282,6 +374,8 @@ def fitted_slots(slots: tuple[QuantitySlot, ...], sentences: list[str]) -> tuple
             low, high = 0.0, 360.0
         elif column.size == 0:
             raise TenetError(f"no training sentence names the {slot.name} ({slot.unit}); --quantities on needs them")
+        elif slot.kind == "direction":
+            low, high = -1.0, 1.0
         else:
             low, high = float(column.min()), float(column.max())
         out.append(QuantitySlot(slot.name, slot.kind, slot.unit, slot.label, low, high))
@@ -289,10 +383,11 @@ def fitted_slots(slots: tuple[QuantitySlot, ...], sentences: list[str]) -> tuple
 
 
 def outside_range(values: np.ndarray, slots: tuple[QuantitySlot, ...]) -> list[str]:
-    """Human-readable notes for scalar slot values outside the training range (angles wrap)."""
+    """Human-readable notes for scalar slot values outside the training range (angles wrap; a
+    direction is only ever +1 or -1)."""
     notes = []
     for v, slot in zip(np.asarray(values, np.float64).ravel(), slots):
-        if slot.kind != "angle" and np.isfinite(v) and not slot.low - 1e-9 <= v <= slot.high + 1e-9:
+        if slot.kind not in ("angle", "direction") and np.isfinite(v) and not slot.low - 1e-9 <= v <= slot.high + 1e-9:
             edge = slot.low if v < slot.low else slot.high
             notes.append(f"{slot.name} {v:g} {slot.unit} is outside the training range "
                          f"{slot.low:g}..{slot.high:g} {slot.unit}: the policy acts as for {edge:g} {slot.unit}")
@@ -308,13 +403,20 @@ def reading_notes(values: np.ndarray, slots: tuple[QuantitySlot, ...]) -> list[s
 
 
 def describe(values: np.ndarray, slots: tuple[QuantitySlot, ...]) -> str:
-    """'velocity 1.5 m/s' / 'x 10 cm, y 85 cm, z 20 cm' / 'heading none'."""
-    return ", ".join(f"{s.name} {v:g} {s.unit}" if np.isfinite(v) else f"{s.name} none"
-                     for v, s in zip(np.asarray(values, np.float64).ravel(), slots))
+    """'velocity 1.5 m/s' / 'x 10 cm, y 85 cm, z 20 cm' / 'direction -1 (backward)' / 'heading none'."""
+    def one(v: float, s: QuantitySlot) -> str:
+        if not np.isfinite(v):
+            return f"{s.name} none"
+        if s.kind == "direction":
+            return f"{s.name} {v:+g} ({'forward' if v > 0 else 'backward'})"
+        return f"{s.name} {v:g} {s.unit}"
+    return ", ".join(one(v, s) for v, s in zip(np.asarray(values, np.float64).ravel(), slots))
 
 
 def spec_to_dict(slots: tuple[QuantitySlot, ...]) -> dict:
-    return {"format_version": FORMAT_VERSION, "slots": [asdict(s) for s in slots]}
+    """The slots as a checkpoint records them, at the lowest spec version that reads their kinds."""
+    version = max([1, *(KIND_VERSION.get(s.kind, 1) for s in slots)])
+    return {"format_version": version, "slots": [asdict(s) for s in slots]}
 
 
 def spec_from_dict(spec: dict) -> tuple[QuantitySlot, ...]:

@@ -100,9 +100,9 @@ class TrainConfig:
                                   "the gradient; beta > 0 counters that")
     text_noise: float = option(0.0, "std of Gaussian noise added to the unit text embedding during training "
                                     "(paraphrase robustness)")
-    quantities: str = option("off", "on: read the numbers of each sentence (speed, heading, goal position; "
-                                    "tenet/quantities.py) and feed them beside the embedding into g; off: the text "
-                                    "embedding alone", choices=("off", "on"))
+    quantities: str = option("off", "on: read the quantities of each sentence (speed, heading, goal position, "
+                                    "direction; tenet/quantities.py) and feed them beside the embedding into g; "
+                                    "off: the text embedding alone", choices=("off", "on"))
     eval_every: int = option(5000, "steps between quick held-out evaluations (0 = off)")
     eval_episodes: int = option(2, "episodes per task in a quick evaluation")
     threads: int = option(1, "torch threads (one is fastest for these sizes on 2 cores)")
@@ -166,7 +166,7 @@ def check_config(config: TrainConfig) -> Suite:
     if config.quantities == "on" and not suite.quantity_slots:
         with_numbers = [name for name in SUITE_NAMES if suite_class(name).quantity_slots]
         raise TenetError(f"--quantities on: the sentences of {suite.name} carry no quantities "
-                         f"(suites with numbers: {', '.join(with_numbers)})")
+                         f"(suites with quantities: {', '.join(with_numbers)})")
     expert_tag(suite, config.expert)  # an expert the suite does not offer fails before any collection
     if config.head_dtype not in HEAD_DTYPES:
         raise TenetError(f"--head-dtype must be one of {', '.join(HEAD_DTYPES)} (got {config.head_dtype!r})")

@@ -14,14 +14,17 @@ import torch
 from tenet.checkpoint import load_checkpoint
 from tenet.errors import TenetError
 from tenet.hypernet import HyperConfig, TeNet
-from tenet.quantities import (QuantityError, QuantitySlot, feature_dim, features, fitted_slots, outside_range,
-                              parse_quantities, read_slots, sentence_features, spec_from_dict, spec_to_dict)
+from tenet import quantities
+from tenet.quantities import (QuantityError, QuantitySlot, describe, feature_dim, features, fitted_slots,
+                              outside_range, parse_quantities, read_slots, sentence_features, spec_from_dict,
+                              spec_to_dict)
 from tenet.suites import get_suite
 
 SPEED = (QuantitySlot("velocity", "speed", "m/s"),)
 HEADING = (QuantitySlot("heading", "angle", "deg"),)
 GOAL = (QuantitySlot("x", "length", "cm", "x"), QuantitySlot("y", "length", "cm", "y"),
         QuantitySlot("z", "length", "cm", "z"))
+DIRECTION = (QuantitySlot("direction", "direction", "sign"),)
 
 CASES = [  # sentence, slots, expected values (NaN: not given)
     ("Run forward at 1.5 m/s.", SPEED, [1.5]),
@@ -67,6 +70,43 @@ CASES = [  # sentence, slots, expected values (NaN: not given)
     ("At x 4 cm and z 12 cm", GOAL, [4.0, math.nan, 12.0]),
     ("Pick up the puck and place it.", GOAL, [math.nan, math.nan, math.nan]),
     ("Put it at y 85 cm, x 2 cm, z 10 cm", GOAL, [2.0, 85.0, 10.0]),
+    ("Run forward as fast as possible.", DIRECTION, [1.0]),
+    ("Go forwards at top speed", DIRECTION, [1.0]),
+    ("RUN FORWARD!", DIRECTION, [1.0]),
+    ("Sprint straight ahead.", DIRECTION, [1.0]),
+    ("Keep going onward; never stop.", DIRECTION, [1.0]),
+    ("Dash to the front, nose-first.", DIRECTION, [1.0]),
+    ("Charge head first", DIRECTION, [1.0]),
+    ("Run the way the cheetah's head points", DIRECTION, [1.0]),
+    ("Move along +x", DIRECTION, [1.0]),
+    ("Move toward positive x.", DIRECTION, [1.0]),
+    ("fast-forward, full speed", DIRECTION, [1.0]),
+    ("Run backward at full speed.", DIRECTION, [-1.0]),
+    ("backwards, as fast as you can", DIRECTION, [-1.0]),
+    ("Sprint in reverse at full speed.", DIRECTION, [-1.0]),
+    ("Reverse as fast as you can", DIRECTION, [-1.0]),
+    ("Move rearward quickly", DIRECTION, [-1.0]),
+    ("Make for the rear, tail-first.", DIRECTION, [-1.0]),
+    ("Cover as much ground behind you as you can", DIRECTION, [-1.0]),
+    ("Head toward -x", DIRECTION, [-1.0]),
+    ("Head toward \u2212x", DIRECTION, [-1.0]),  # the minus sign
+    ("Go toward negative x", DIRECTION, [-1.0]),
+    ("Run the opposite way the cheetah faces", DIRECTION, [-1.0]),  # one phrase, not also "the way it faces"
+    ("Go ahead and run backward", DIRECTION, [-1.0]),  # "go ahead and" is not a direction
+    ("Leave the start line behind you, full speed", DIRECTION, [math.nan]),  # nor "leave ... behind"
+    ("Do a backflip", DIRECTION, [math.nan]),  # whole words: "back" in "backflip" is not backward
+    ("Head out and turn back", DIRECTION, [math.nan]),  # "head" the verb, "turn back": neither counts
+    ("Run along the x-axis", DIRECTION, [math.nan]),  # "x-axis" is no sign
+    ("Run as fast as you can.", DIRECTION, [math.nan]),
+    ("Run forward at 1.5 m/s.", DIRECTION, [1.0]),  # a number beside it is not read by a direction slot
+    ("Don't run backward, run forward.", DIRECTION, [1.0]),  # a negated phrase is taken out
+    ("Run backward, not forward.", DIRECTION, [-1.0]),
+    ("Go forwards, never in reverse.", DIRECTION, [1.0]),
+    ("Run forward rather than backward", DIRECTION, [1.0]),
+    ("Sprint ahead instead of in reverse", DIRECTION, [1.0]),
+    ("It shouldn't go forward; run in reverse.", DIRECTION, [-1.0]),
+    ("don't go backwards", DIRECTION, [math.nan]),  # only a negated one: no direction
+    ("Never stop running forward.", DIRECTION, [1.0]),  # a negator two words away negates the verb
 ]
 
 
@@ -84,6 +124,8 @@ def test_the_table_is_at_least_forty_cases():
     ("Run at 1.2.3 m/s", SPEED, "malformed number"),
     ("Run at 1 m/s, then 2 m/s", SPEED, "two different velocity values (1 and 2)"),
     ("Walk at 30 degrees or 60 degrees", HEADING, "two different heading values"),
+    ("Run backward, then forward", DIRECTION, "two different direction values (backward and forward)"),
+    ("Sprint ahead, then in reverse", DIRECTION, "two different direction values (ahead and in reverse)"),
 ])
 def test_bad_numbers_are_one_line_errors(sentence, slots, message):
     with pytest.raises(QuantityError, match=message.replace("(", r"\(").replace(")", r"\)")) as err:
@@ -108,6 +150,24 @@ def test_every_description_of_every_level_gives_its_goal(suite_name):
         for level in ("l0", "l0_test", "l1", "l2"):
             for text in suite.descriptions(task, level):
                 np.testing.assert_allclose(read_slots(text, suite.quantity_slots), want, atol=0.051, err_msg=text)
+
+
+def test_every_training_sentence_of_cheetah_dir_gives_its_direction():
+    """The training (L0) lists only: the held-out lists stay unread, so the lexicon is not fitted to them."""
+    suite = get_suite("cheetah-dir")
+    for task, want in (("dir+1", 1.0), ("dir-1", -1.0)):
+        for text in suite.descriptions(task, "l0"):
+            assert read_slots(text, suite.quantity_slots)[0] == want, text
+
+
+def test_direction_features_are_a_presence_bit_and_the_sign():
+    f = features(np.array([[1.0], [-1.0], [np.nan]]), DIRECTION)
+    assert f.shape == (3, feature_dim(DIRECTION)) == (3, 2)
+    np.testing.assert_array_equal(f, [[1, 1], [1, -1], [0, 0]])  # absent: all zeros, as every other kind
+    assert describe(np.array([-1.0]), DIRECTION) == "direction -1 (backward)"
+    assert describe(np.array([1.0]), DIRECTION) == "direction +1 (forward)"
+    assert describe(np.array([np.nan]), DIRECTION) == "direction none"
+    assert outside_range(np.array([-1.0]), fitted_slots(DIRECTION, ["Run forward"])) == []
 
 
 def test_features_fourier_presence_and_angles():
@@ -141,6 +201,22 @@ def test_spec_round_trip_and_a_newer_spec_is_refused():
     assert spec_from_dict(spec_to_dict(slots)) == slots
     with pytest.raises(TenetError, match="upgrade TeNet"):
         spec_from_dict({**spec_to_dict(slots), "format_version": 99})
+
+
+def test_a_direction_spec_is_version_2_and_the_older_kinds_stay_version_1(monkeypatch):
+    """A spec is written at the lowest version that reads it: an older TeNet (version 1) loads the
+    older kinds' checkpoints as before and refuses a direction with its one-line "upgrade TeNet"."""
+    slots = fitted_slots(DIRECTION, ["Run forward", "Run backward"])
+    assert (slots[0].low, slots[0].high) == (-1.0, 1.0)
+    spec = spec_to_dict(slots)
+    assert spec["format_version"] == 2 and spec_from_dict(spec) == slots
+    for old in (SPEED, HEADING, GOAL):
+        assert spec_to_dict(old)["format_version"] == 1
+    monkeypatch.setattr(quantities, "FORMAT_VERSION", 1)  # what a reader from before directions says
+    with pytest.raises(TenetError, match="cannot read quantities of format 2 .* upgrade TeNet") as err:
+        spec_from_dict(spec)
+    assert "\n" not in str(err.value)
+    assert spec_from_dict(spec_to_dict(HEADING)) == HEADING
 
 
 def test_a_quantity_hypernetwork_needs_its_features():
@@ -178,6 +254,34 @@ def test_train_with_quantities_records_them_and_reads_them_back(tmp_path, monkey
     with pytest.raises(TenetError, match="give the sentences too"):
         ckpt.instantiate(z)
     np.testing.assert_array_equal(sentence_features(sentences, ckpt.quantity_slots).shape, (2, 30))
+
+
+def test_a_cheetah_dir_run_with_quantities_on_reads_the_direction(tmp_path):
+    """--quantities on is accepted for Cheetah-Dir: the checkpoint records the direction slot, reads
+    it from any sentence, and the same embedding gives two policies for the two directions."""
+    from tenet.cli.train import main as train_main
+    from tenet.experts import mppi
+
+    suite = get_suite("cheetah-dir")
+    out = tmp_path / "dir.safetensors"
+    with pytest.MonkeyPatch.context() as mp:  # 6-step episodes and a tiny planner: a fraction of a second each
+        mp.setenv("TENET_CACHE", str(tmp_path / "cache"))  # its short episodes must not be another test's data
+        mp.setattr(suite, "max_steps", 6)
+        mp.setitem(mppi.SUITE_CONFIGS, "cheetah-dir", mppi.MPPIConfig(samples=8, horizon=4, iterations=1))
+        with pytest.raises(SystemExit) as code:
+            train_main(["--suite", "cheetah-dir", "--episodes", "1", "--steps", "4", "--eval-every", "0",
+                        "--batch-per-task", "4", "--workers", "1", "--no-progress", "--quantities", "on",
+                        "--out", str(out)])
+    assert code.value.code == 0
+    ckpt = load_checkpoint(out)
+    assert ckpt.quantity_slots == (QuantitySlot("direction", "direction", "sign", "", -1.0, 1.0),)
+    assert ckpt.config["quantities"]["format_version"] == 2
+    assert ckpt.model.cfg.quantity_dim == 2
+    assert ckpt.quantities("Sprint in reverse at full speed.")[0] == -1.0
+    sentences = ["Run forward.", "Run backward."]
+    z = np.repeat(ckpt.train_embeddings[:1], 2, axis=0)  # the same embedding: only the direction differs
+    theta = ckpt.instantiate(z, sentences)
+    assert np.abs(theta[0] - theta[1]).max() > 0
 
 
 def test_quantities_on_for_a_suite_without_numbers_is_one_line(tmp_path):

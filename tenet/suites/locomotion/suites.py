@@ -287,6 +287,7 @@ class CheetahDirSuite(LocomotionSuite):
     act_dim = CHEETAH_ACT_DIM
     env_class = HalfCheetahDirEnv
     descriptions_file = "cheetah-dir.json"
+    quantity_slots = (QuantitySlot("direction", "direction", "sign"),)  # +1 forward, -1 backward, from the words
 
     def __init__(self):
         names = [self.task_name(d) for d in DIRECTIONS]
