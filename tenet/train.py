@@ -332,7 +332,9 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
               f"{grounding.temperature:g}): trajectory encoder {sum(p.numel() for p in trajectory_head.parameters())} "
               f"parameters, {grounding.ground_windows} windows of {grounding.ground_window} steps per task",
               flush=True)
-    optim = torch.optim.AdamW(params, lr=args.lr, weight_decay=args.weight_decay)
+    # foreach: one kernel per step for all tensors instead of a loop over them (the trajectory encoder
+    # adds dozens of small ones); the same arithmetic per element, so the same bits as the loop
+    optim = torch.optim.AdamW(params, lr=args.lr, weight_decay=args.weight_decay, foreach=True)
     print(
         f"{PROG}: suite {suite.name}, {len(tasks)} tasks, {len(demos.obs)} demo states, "
         f"{len(train_texts)} training descriptions, encoder {encoder.id} ({encoder.dim}-d)"

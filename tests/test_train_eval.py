@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+import torch
 from safetensors import safe_open
 
 from tenet.cli.evaluate import main as eval_main
@@ -50,6 +51,17 @@ def test_training_is_deterministic_for_a_seed(tiny_ckpt, tmp_path):
     again = tmp_path / "again.safetensors"
     assert run(train_main, [*TINY, "--steps", "80", "--out", str(again)]) == 0
     a, b = tensors(tiny_ckpt), tensors(again)
+    assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def test_the_foreach_optimizer_gives_the_loops_bits(tiny_ckpt, tmp_path, monkeypatch):
+    """fit() steps AdamW with foreach=True (fewer kernel calls); it must train exactly as the
+    per-tensor loop would, so checkpoints made before the switch stay reproducible."""
+    plain = torch.optim.AdamW
+    monkeypatch.setattr(torch.optim, "AdamW", lambda *a, **k: plain(*a, **{**k, "foreach": False}))
+    loop = tmp_path / "loop.safetensors"
+    assert run(train_main, [*TINY, "--steps", "80", "--out", str(loop)]) == 0
+    a, b = tensors(tiny_ckpt), tensors(loop)
     assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
 
 

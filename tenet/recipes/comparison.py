@@ -138,7 +138,9 @@ def figure(cells: list[Cell], path: str) -> Path:
             ax.annotate(f"n={len(c.values)}", (i, mean + std), ha="center", va="bottom", fontsize=7,
                         xytext=(0, 2), textcoords="offset points")
         ax.set_xticks(range(len(mine)))
-        ax.set_xticklabels([c.label.replace(" + quantities", "\n+ q") for c in mine], fontsize=7)
+        crowded = len(mine) > 4  # six bars: break the variant's name too, so the labels do not overlap
+        ax.set_xticklabels([(c.label.replace("TeNet-", "TeNet-\n") if crowded else c.label)
+                            .replace(" + quantities", "\n+ q") for c in mine], fontsize=7)
         ax.set_ylabel(ylabel, fontsize=8)
         if mine[0].metric == "success":
             ax.set_ylim(0, 1.08)

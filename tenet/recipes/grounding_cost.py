@@ -49,7 +49,7 @@ def _step_fn(suite, args, variant: str, windows: int):
         index = EpisodeIndex.from_arrays(np.repeat(np.arange(n_tasks), episodes * length),
                                          np.tile(np.repeat(np.arange(episodes), length), n_tasks),
                                          list(range(n_tasks)), [str(k) for k in range(n_tasks)])
-    optim = torch.optim.AdamW(params, lr=1e-4)
+    optim = torch.optim.AdamW(params, lr=1e-4, foreach=True)  # as tenet.train.fit
 
     def step() -> None:
         chosen = rng.choice(n_tasks, size=args.tasks_per_step, replace=False)
