@@ -57,9 +57,8 @@ def frame_input_dim(frame: str, obs_dim: int) -> int:
 
 def suite_frame(suite: Any) -> str:
     """The frame a suite's PPO expert uses; a TenetError for suites PPO does not serve."""
-    frame = getattr(suite, "ppo_frame", None)
-    if frame in FRAMES:
-        return frame
+    if suite.ppo_frame in FRAMES:
+        return suite.ppo_frame
     raise TenetError(f"the PPO expert serves the locomotion suites (ant-dir, cheetah-vel, cheetah-dir), "
                      f"not {suite.name}")
 

@@ -69,6 +69,8 @@ class Suite:
     yaw_symmetric: bool = False
     """Ant-Dir: each task is a heading on a flat floor, so a state rotated about the vertical is as
     good for the rotated heading (tenet-train --rotate, suites/locomotion/symmetry.py)."""
+    ppo_frame: str | None = None
+    """How the goal reaches a PPO expert's actor (tenet/experts/ppo.py FRAMES); None: no PPO expert."""
     expert_name: str = "metaworld-scripted"
     """The suite's default expert (tenet/experts: make_expert), recorded as the Minari dataset's
     algorithm name."""
