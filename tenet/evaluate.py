@@ -3,7 +3,10 @@ or, for return-only suites (locomotion), the episode return.
 
 A policy is instantiated once per sentence; episode e of a task uses sentence e mod n and test
 variation e mod n_variations, so every number covers both held-out wording and held-out goals.
-Levels: L0 = held-out canonical sentences, L1 = reworded, L2 = longer and indirect paraphrases.
+Levels: L0 = held-out canonical sentences, L1 = reworded, L2 = longer and indirect paraphrases;
+TRAIN = the training sentences (suite level "l0").  `--split val` (MT10/MT50) runs the same
+protocol on the validation variations instead, so `--split val --levels TRAIN` chooses a recipe
+without any held-out sentence or test goal.
 
 Return-only suites (`suite.metric == "return"`): per test task the mean return +- std over the
 episodes (200 steps, or until an ant falls).  Cheetah-Vel also reports the achieved velocity of
@@ -52,7 +55,10 @@ from tenet.text import check_instruction, load_encoder
 from tenet.workers import die_with_parent
 
 PROG = "tenet-eval"
-LEVELS = {"L0": "l0_test", "L1": "l1", "L2": "l2"}
+LEVELS = {"L0": "l0_test", "L1": "l1", "L2": "l2", "TRAIN": "l0"}
+"""Evaluation level -> suite description level; TRAIN: the sentences the checkpoint was trained on."""
+SPLITS = ("test", "val")
+"""Evaluation splits (train is what a checkpoint was fitted on); "val" where the suite defines it."""
 OOD_VELOCITY = 3.5  # the paper figure's out-of-distribution instruction (training targets <= 3.0)
 FOLLOWED = ("velocity_abs_error", "heading_abs_error")
 """Per-cell errors of a goal's number (suite `summarize` hooks); levels and results report their means."""
@@ -135,7 +141,9 @@ class EvalArgs:
     suite: str | None = option(None, "suite to evaluate on (default: the checkpoint's)")
     tasks: str | None = option(None, "comma-separated subset of tasks (default: the suite's test tasks)")
     episodes: int = option(50, "rollouts per task and level (default: 50)")
-    levels: str = option("L0", "description levels, e.g. L0,L1,L2 (default: L0)")
+    levels: str = option("L0", "description levels, e.g. L0,L1,L2, or TRAIN: the training sentences (default: L0)")
+    split: str = option("test", "goal variations: test, or val (mt10/mt50: benchmark seed 2, for choosing a recipe "
+                                "without the test data; default: test)", choices=SPLITS)
     instruction: str | None = option(None, "evaluate one free-form sentence (needs --task)")
     task: str | None = option(None, "task on which --instruction is evaluated")
     encoder: str | None = option(None, "local encoder directory if not where the checkpoint says")
@@ -173,6 +181,8 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
         raise TenetError("--backend c needs the exporter (tenet.codegen), which this caller did not hand in")
     if args.json:
         check_output_path(args.json, "--json")
+    if args.split not in SPLITS:
+        raise TenetError(f"unknown evaluation split {args.split!r} (choose from {', '.join(SPLITS)})")
     if args.ray is not None:
         ray_backend.check(args.ray)
     limit_threads(args.threads)
@@ -182,6 +192,7 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
     if (suite.obs_dim, suite.act_dim) != (ckpt.spec.obs_dim, ckpt.spec.act_dim):
         raise TenetError(f"checkpoint is for {ckpt.spec.obs_dim}-d obs / {ckpt.spec.act_dim}-d actions, "
                          f"suite {suite.name} has {suite.obs_dim} / {suite.act_dim}")
+    suite.check_split(args.split)
     if args.instruction is not None:
         suite.check_task(args.task)
         tasks = [args.task]
@@ -219,7 +230,7 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
     def job(level: str, task: str, texts: list[str], **extra) -> Job:
         return Job(level=level, task=task, texts=texts, embeddings=encoder.embed(texts, prog=PROG),
                    episodes=args.episodes, seed=args.seed, checkpoint=str(ckpt.path), suite=suite.name,
-                   precision=args.precision, c_policy=c_policy if args.backend == "c" else None,
+                   split=args.split, precision=args.precision, c_policy=c_policy if args.backend == "c" else None,
                    progress=args.workers == 1 and args.ray is None, **extra)
 
     jobs = [job(level, task, per_task[task], instructed=instructed(task, per_task[task]))
@@ -274,7 +285,7 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
         settings={
             "checkpoint": str(ckpt.path), "checkpoint_sha256": ckpt.sha256, "suite": suite.name,
             "encoder": encoder.id, "levels": list(sentence_sets), "episodes": args.episodes,
-            "seed": args.seed, "train_seed": ckpt.config.get("train_args", {}).get("seed"), "backend": args.backend, "precision": args.precision, "split": "test",
+            "seed": args.seed, "train_seed": ckpt.config.get("train_args", {}).get("seed"), "backend": args.backend, "precision": args.precision, "split": args.split,
             "workers": args.workers, **({"ray": args.ray} if args.ray is not None else {}),
             "quantities": [s.name for s in ckpt.quantity_slots] or "off", "grounding": variant(ckpt),
             "instruction": args.instruction, "task": args.task,
@@ -324,6 +335,7 @@ class Job:
     seed: int
     checkpoint: str
     suite: str
+    split: str = "test"  # whose goal variations: "test", or "val" (suites that define it)
     precision: str = "f32"
     c_policy: PolicyFactory | None = None  # the C backend (--backend c); None: torch
     goal: float | None = None  # locomotion goal outside the task set (the OOD instruction's env)
@@ -338,7 +350,7 @@ def _checkpoint(path: str) -> Checkpoint:
 
 
 def run_job(job: Job) -> dict:
-    """Roll out one cell: sentence e mod n and test variation e mod n_variations for episode e."""
+    """Roll out one cell: sentence e mod n and variation e mod n_variations of the split for episode e."""
     ckpt = _checkpoint(job.checkpoint)
     suite = get_suite(job.suite)
     thetas = ckpt.instantiate(job.embeddings, job.texts)
@@ -354,7 +366,8 @@ def run_job(job: Job) -> dict:
     # a bar inside the task on a terminal (inline evaluation only: workers would share the line)
     policies = tqdm(policies, total=job.episodes, desc=f"{PROG} [{job.level}] {job.task}", unit="ep", leave=False,
                     disable=None if job.progress else True, file=sys.stderr)
-    episodes = run_episodes(suite, job.task, policies, seed=job.seed, goal=job.goal, **suite.rollout_options())
+    episodes = run_episodes(suite, job.task, policies, seed=job.seed, split=job.split, goal=job.goal,
+                            **suite.rollout_options())
     detail = suite.summarize(episodes, job.task, job.instructed)
     if job.c_policy is not None:
         detail["max_abs_action_delta_c_vs_torch"] = max_delta["torch"]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import socket
 import subprocess
 import sys
@@ -73,6 +74,18 @@ def test_a_node_without_the_checkpoint_gets_its_bytes(ray_session, random_ckpt, 
     assert detail == run_job(job)
     copy = ray_session / "checkpoints" / f"{ckpt.sha256}.safetensors"  # in the workers' cache
     assert copy.read_bytes() == random_ckpt.read_bytes()
+
+
+def test_ray_and_pool_jobs_carry_the_split(random_ckpt):
+    """`--split val` reaches the cells wherever they run: Ray's side of a job (called here, no Ray
+    needed) and the pool's pickled copy roll out the val goals, not the test ones."""
+    limit_threads(1)
+    ckpt = load_checkpoint(random_ckpt)
+    job = Job(level="TRAIN", task="reach-v3", texts=["reach the goal"], embeddings=unit(3)[None], episodes=1,
+              seed=0, checkpoint=str(random_ckpt), suite="mt10", split="val")
+    val = run_job(job)
+    assert _ray_job(job, 1, ckpt.sha256, b"") == val == run_job(pickle.loads(pickle.dumps(job)))
+    assert run_job(replace(job, split="test")) != val
 
 
 def test_a_killed_worker_is_retried(ray_session, tmp_path):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pickle
 import re
 from importlib import resources
 
@@ -52,8 +53,8 @@ def test_unknown_names_are_one_line_errors():
         s.check_task("reach-v2")
     with pytest.raises(TenetError):
         s.make_env("assembly-v3", "train", 0)  # an MT50 task is not an MT10 task
-    with pytest.raises(TenetError):
-        s.make_env("reach-v3", "val", 0)
+    with pytest.raises(TenetError, match="unknown split 'valid'"):
+        s.make_env("reach-v3", "valid", 0)
     with pytest.raises(TenetError):
         s.make_env("reach-v3", "train", 50)
     with pytest.raises(TenetError):
@@ -157,6 +158,33 @@ def test_train_and_test_variations_differ():
     env_a = s.make_env("reach-v3", "train", 0)
     env_b = s.make_env("reach-v3", "test", 0)
     assert not np.allclose(env_a.reset(seed=0)[0][36:39], env_b.reset(seed=0)[0][36:39])
+
+
+def test_val_variations_are_benchmark_seed_2_and_neither_train_nor_test():
+    import metaworld
+
+    s = get_suite("mt10")
+    for task in ("reach-v3", "door-open-v3"):
+        by_split = {split: np.stack([s.rand_vec(task, split, v) for v in range(s.n_variations(task, split))])
+                    for split in ("train", "test", "val")}
+        mt1 = metaworld.MT1(task, seed=2)  # Meta-World's own draw, not our cached one
+        np.testing.assert_array_equal(by_split["val"], [pickle.loads(t.data)["rand_vec"] for t in mt1.train_tasks])
+        for other in ("train", "test"):
+            dists = np.linalg.norm(by_split["val"][:, None, :] - by_split[other][None, :, :], axis=-1)
+            assert dists.min() > 1e-6, (task, other)
+    env = get_suite("mt50").make_env("reach-v3", "val", 4)  # MT50 shares MT10's splits
+    np.testing.assert_allclose(env.reset(seed=0)[0][36:39], mw.rand_vecs("reach-v3", mw.VAL_SEED)[4][3:6])
+    env.close()
+
+
+@pytest.mark.parametrize("name", ["ml1-pick-place", "ml1-pick-place:20", "cheetah-vel", "cheetah-dir", "ant-dir"])
+def test_suites_without_a_val_split_refuse_it(name):
+    s = get_suite(name)
+    task = s.task_names[0]
+    for call in (lambda: s.make_env(task, "val", 0), lambda: s.n_variations(task, "val")):
+        with pytest.raises(TenetError, match=rf"^suite {name} has no 'val' split .*suites with one: mt10, mt50$"):
+            call()
+    s.make_env(task, "test", 0).close()  # its own splits still work
 
 
 def test_rand_vecs_cache_round_trip():

@@ -85,6 +85,69 @@ def test_free_form_instruction_on_one_task(tiny_ckpt, tmp_path):
     assert list(json.loads(out.read_text())["per_task"]) == ["drawer-close-v3"]
 
 
+def _spy_on_envs(monkeypatch) -> list[tuple[str, str]]:
+    """(task, split) of every env the evaluation of mt10 builds."""
+    from tenet.suites import get_suite
+
+    suite, built = get_suite("mt10"), []
+    real = suite.make_env
+
+    def make_env(task, split, variation):
+        built.append((task, split))
+        return real(task, split, variation)
+
+    monkeypatch.setattr(suite, "make_env", make_env)
+    return built
+
+
+def test_validation_uses_the_val_goals_and_the_training_sentences(tiny_ckpt, tmp_path, monkeypatch):
+    """--split val --levels TRAIN: benchmark seed 2's goals with the sentences the checkpoint was
+    trained on, episode e with sentence e mod n as at every level; no held-out sentence or test goal."""
+    from tenet import evaluate as ev
+    from tenet.checkpoint import load_checkpoint
+    from tenet.suites import get_suite
+
+    built, cells = _spy_on_envs(monkeypatch), []
+    real_job = ev.run_job
+    monkeypatch.setattr(ev, "run_job", lambda job: cells.append(job) or real_job(job))
+    out = tmp_path / "val.json"
+    argv = ["--checkpoint", str(tiny_ckpt), "--split", "val", "--levels", "TRAIN", "--episodes", "1",
+            "--tasks", "reach-v3", "--json", str(out)]
+    assert run(eval_main, argv) == 0
+    result = json.loads(out.read_text())
+    assert result["settings"]["split"] == "val" and result["settings"]["levels"] == ["TRAIN"]
+    assert list(result["levels"]["TRAIN"]["per_task"]) == ["reach-v3"]
+    assert built == [("reach-v3", "val")]
+    ckpt = load_checkpoint(tiny_ckpt)
+    trained = [t for t, task in zip(ckpt.train_texts, ckpt.train_text_tasks) if task == "reach-v3"]
+    (cell,) = cells
+    assert cell.split == "val" and cell.texts == trained and trained == get_suite("mt10").descriptions("reach-v3", "l0")
+
+
+def test_free_form_instruction_on_the_val_split(tiny_ckpt, tmp_path, monkeypatch):
+    built = _spy_on_envs(monkeypatch)
+    out = tmp_path / "one-val.json"
+    argv = ["--checkpoint", str(tiny_ckpt), "--instruction", "please close that drawer", "--task",
+            "drawer-close-v3", "--split", "val", "--episodes", "1", "--json", str(out)]
+    assert run(eval_main, argv) == 0
+    assert json.loads(out.read_text())["settings"]["split"] == "val" and built == [("drawer-close-v3", "val")]
+
+
+@pytest.mark.parametrize("split", ["train", "foo"])
+def test_eval_splits_are_test_and_val_only(split, capsys):
+    assert run(eval_main, ["--split", split]) == 2  # argparse's usage, then its one error line
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("tenet-eval: error: argument --split: invalid choice") and "Traceback" not in err[-1]
+
+
+def test_a_library_call_with_split_train_is_refused(tiny_ckpt):
+    from tenet.errors import TenetError
+    from tenet.evaluate import EvalArgs, evaluate
+
+    with pytest.raises(TenetError, match="^unknown evaluation split 'train' \\(choose from test, val\\)$"):
+        evaluate(EvalArgs(checkpoint=str(tiny_ckpt), split="train"))
+
+
 @pytest.mark.parametrize(
     "main,argv,message",
     [
@@ -111,6 +174,7 @@ def test_bad_input_is_one_line_and_exit_2(main, argv, message, capsys, tmp_path,
         (["--instruction", "reach", "--task", "fly-v3"], "unknown task"),
         (["--suite", "nope"], "unknown suite"),
         (["--encoder", "/no/such/encoder"], "does not exist"),
+        (["--suite", "ml1-pick-place", "--split", "val"], "suite ml1-pick-place has no 'val' split"),
     ],
 )
 def test_bad_eval_input_with_a_checkpoint(tiny_ckpt, argv, message, capsys):

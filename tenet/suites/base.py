@@ -19,7 +19,10 @@ LEVELS = ("l0", "l0_test", "l1", "l2")
 """Description levels: l0 = canonical training sentences, l0_test = held-out canonical phrasings,
 l1 / l2 = increasingly free paraphrases (evaluation only)."""
 
-SPLITS = ("train", "test")
+SPLITS = ("train", "test", "val")
+"""Every split a suite may define: "train" (the demonstrations), "test" (what results report) and
+"val" (unseen goal variations for choosing a recipe without the test data; only suites that list it
+in `Suite.splits`)."""
 
 
 @lru_cache(maxsize=None)
@@ -49,6 +52,8 @@ class Suite:
     task_names: list[str]
     train_tasks: list[str]
     test_tasks: list[str]
+    splits: tuple[str, ...] = ("train", "test")
+    """The splits this suite defines (SPLITS; "val" only where the suite says what it is)."""
 
     post_success_steps: int = 0
     """expert steps recorded after an episode's first success (0: the episode ends there)"""
@@ -114,10 +119,15 @@ class Suite:
             self._task_set_cache = cached
         return cached
 
-    @staticmethod
-    def check_split(split: str) -> None:
+    def check_split(self, split: str) -> None:
         if split not in SPLITS:
             raise TenetError(f"unknown split {split!r} (expected one of {', '.join(SPLITS)})")
+        if split not in self.splits:
+            from tenet.suites.registry import suites_with  # the registry imports this module
+
+            having = ", ".join(suites_with(lambda cls: split in cls.splits))
+            raise TenetError(f"suite {self.name} has no {split!r} split (only {', '.join(self.splits)}); "
+                             f"suites with one: {having}")
 
     @staticmethod
     def check_level(level: str) -> None:

@@ -20,7 +20,9 @@ Goal variations.  Meta-World draws 50 "rand_vecs" (object and goal positions) pe
 seeded global RNG (`metaworld._make_tasks`).  Building `MT50(seed)` does that for all 50 tasks
 (~1 minute), so we call `MT1(env_name, seed)` per task, lazily, and cache the rand_vecs in memory
 and under `cache_dir()/metaworld/` (a few KB per task).  Split "train" = the 50 variations of
-benchmark seed TRAIN_SEED, split "test" = those of TEST_SEED.
+benchmark seed TRAIN_SEED, split "test" = those of TEST_SEED, and for MT10/MT50 split "val" = those
+of VAL_SEED: goals neither training nor the reported test numbers use, on which recipes are chosen.
+ML1 Pick-Place has no "val" (its split seed draws puck positions, below).
 
 ML1 Pick-Place.  Task k ("pick-place-goal-kk") is goal k of `ML1("pick-place-v3", seed=0)`'s train
 tasks (identical to `MT1("pick-place-v3", seed=0)`'s rand_vecs; only observability differs).  The
@@ -82,6 +84,7 @@ ACT_TABLE = {
 
 TRAIN_SEED = 0
 TEST_SEED = 1
+VAL_SEED = 2  # MT10/MT50 only (MTSuite.splits)
 N_VARIATIONS = 50  # Meta-World's _N_GOALS
 MAX_STEPS = 500  # Meta-World's max_path_length; its step() raises beyond it
 OBS_DIM = 39
@@ -94,7 +97,7 @@ ML1_TEST_INDICES = (11, 17, 25, 36, 41)
 ML1_MIN_TASKS = 10  # 10 % held out: at least one test task
 ML1_MAX_TASKS = 10000  # see the module docstring: a cap on the task list, not the goal space
 ML1_GOAL_SEED = 2026  # the stream of sampled goals of ml1-pick-place:N (N != 50)
-_SPLIT_SEED = {"train": TRAIN_SEED, "test": TEST_SEED}
+_SPLIT_SEED = {"train": TRAIN_SEED, "test": TEST_SEED, "val": VAL_SEED}
 
 
 def _mw_version() -> str:
@@ -258,6 +261,7 @@ class MTSuite(MetaWorldSuite):
     # v3 (Dec 2026): door-open/door-close observations stored as observed (their scripts used to
     # edit the stored array in place); ML1 (pick-place) was never affected
     dataset_version = 3
+    splits = ("train", "test", "val")
 
     def __init__(self, name: str, env_names: list[str]):
         self.name = name

@@ -34,7 +34,8 @@ the world +x axis, which the descriptions call east (+y is north).
 Variations.  A variation is an initial-state noise seed: variation v of split "train" resets with
 seed v, of split "test" with seed 10_000 + v (N_VARIATIONS = 50 per split), so
 `gymnasium.make(...).reset(seed=v)` reproduces the start of train variation v.  The reset noise is
-Prompt-DT's (qpos + U(-0.1, 0.1), qvel + 0.1 N(0, 1)).  The same starts serve every task.
+Prompt-DT's (qpos + U(-0.1, 0.1), qvel + 0.1 N(0, 1)).  The same starts serve every task.  There
+is no "val" split (`Suite.splits`): a held-out goal is a test task, and no third set is defined.
 
 Episodes last 200 steps (truncated); Ant-Dir also terminates when the torso height leaves
 [0.2, 1.0].  There is no success signal: the suite envs report info["success"] = 0.0 always, and
