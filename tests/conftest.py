@@ -31,12 +31,20 @@ def ckpt(random_ckpt):
     return load(random_ckpt)
 
 
+CPU_LACKS = "this CPU has no "
+"""Start of the one skip reason CI accepts (see pytest_runtest_makereport)."""
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_makereport(item, call):
-    """Under CI every toolchain and the shipped checkpoint are there: a skip would hide a check."""
+    """Under CI every toolchain and the shipped checkpoint are there: a skip would hide a check.
+    The one exception is an instruction set the machine's CPU lacks (.ci/run cannot install one):
+    such a test skips with a reason that starts "this CPU has no", and stays a skip."""
     outcome = yield
     report = outcome.get_result()
     if os.environ.get("CI") == "true" and report.skipped and not hasattr(report, "wasxfail"):
         reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+        if reason.removeprefix("Skipped: ").startswith(CPU_LACKS):
+            return
         report.outcome = "failed"
         report.longrepr = f"skipped under CI, where .ci/run installs everything: {reason}"

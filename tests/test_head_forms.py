@@ -290,7 +290,7 @@ def test_shipped_checkpoints_load_as_dense_and_instantiate_as_before(name, tmp_p
                                        raw["model.projection.3.bias"])
     theta = raw["model.base"] + c @ raw["model.head.weight"].T
     ours = ckpt.instantiate(ckpt.train_embeddings[:8], texts)
-    assert np.allclose(ours, theta.numpy(), rtol=0, atol=1e-6)
+    assert np.allclose(ours, theta.numpy(), rtol=1e-5, atol=1e-6)  # float32 sums: other order per CPU
 
     again = tmp_path / "again.safetensors"
     save_checkpoint(again, ckpt.model, suite=ckpt.suite, encoder=ckpt.encoder, pooling=ckpt.pooling,

@@ -182,7 +182,7 @@ def test_suites_without_a_val_split_refuse_it(name):
     s = get_suite(name)
     task = s.task_names[0]
     for call in (lambda: s.make_env(task, "val", 0), lambda: s.n_variations(task, "val")):
-        with pytest.raises(TenetError, match=rf"^suite {name} has no 'val' split .*suites with one: mt10, mt50$"):
+        with pytest.raises(TenetError, match=rf"^suite {name} has no 'val' split \(only train, test\)$"):
             call()
     s.make_env(task, "test", 0).close()  # its own splits still work
 

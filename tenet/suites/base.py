@@ -122,12 +122,8 @@ class Suite:
     def check_split(self, split: str) -> None:
         if split not in SPLITS:
             raise TenetError(f"unknown split {split!r} (expected one of {', '.join(SPLITS)})")
-        if split not in self.splits:
-            from tenet.suites.registry import suites_with  # the registry imports this module
-
-            having = ", ".join(suites_with(lambda cls: split in cls.splits))
-            raise TenetError(f"suite {self.name} has no {split!r} split (only {', '.join(self.splits)}); "
-                             f"suites with one: {having}")
+        if split not in self.splits:  # (mt10 / mt50 define "val"; the registry is not imported here)
+            raise TenetError(f"suite {self.name} has no {split!r} split (only {', '.join(self.splits)})")
 
     @staticmethod
     def check_level(level: str) -> None:
