@@ -26,7 +26,11 @@
  *       zmm registers for the whole input loop (GNU vector extensions, no intrinsics header),
  *       so each weight row is read once per block and the sums never go through memory (the
  *       portable loop loads and stores every y[o] once per input);
- *   gcc/clang with __AVX__ (AVX/AVX2, no AVX-512): the same, up to 8 vectors of 8 (ymm);
+ *   gcc/clang with __AVX__ (AVX/AVX2, no AVX-512): the same, up to 8 vectors of 8 (ymm), with a
+ *       prefetch hint for the block's columns TENET_F32_PREFETCH_ROWS (default 8; 0: none) rows
+ *       ahead: a 64-output block reads a quarter or half of each row, a pattern the hardware
+ *       prefetchers of AVX2-only cores (Zen 3 measured, docs/results/speed.md) follow less well
+ *       than one stream (a hint changes no arithmetic);
  *   gcc/clang with __SSE2__ (x86 without AVX) or on AArch64: up to 8 vectors of 4 floats;
  *       TENET_F32_MAX_NV (1, 2, 4, 8 or 16) caps the vectors per block (a tuning knob);
  *   gcc/clang on Cortex-M with a single-precision FPU (__ARM_ARCH_PROFILE 'M' and __ARM_FP & 4:
@@ -148,6 +152,9 @@ static inline void tenet_dense_f32_cols(const float *TENET_RESTRICT x, size_t n_
 #elif defined(__AVX__)
 #define TENET_F32_VW 8 /* ymm */
 #define TENET_F32_NV 8 /* 8 accumulators of the 16 ymm registers */
+#if !defined(TENET_F32_PREFETCH_ROWS)
+#define TENET_F32_PREFETCH_ROWS 8 /* a block reads part of each row: hint the row 8 ahead */
+#endif
 #elif defined(__SSE2__) || defined(__aarch64__)
 #define TENET_F32_VW 4 /* xmm / AArch64 NEON (IEEE; 32-bit ARM NEON flushes denormals: not used) */
 #define TENET_F32_NV 8
@@ -159,6 +166,10 @@ static inline void tenet_dense_f32_cols(const float *TENET_RESTRICT x, size_t n_
 #endif
 #if !defined(TENET_F32_VW)
 #define TENET_F32_VW 0 /* portable loop only */
+#endif
+#if !defined(TENET_F32_PREFETCH_ROWS) || !TENET_F32_VW
+#undef TENET_F32_PREFETCH_ROWS
+#define TENET_F32_PREFETCH_ROWS 0 /* no prefetch hints */
 #endif
 
 /* Cortex-M with a single-precision FPU (M4F, M7, M33, M55...; gcc/clang, optimising): blocks of
@@ -348,9 +359,14 @@ static inline TENET_F32_VATTR void tenet_dense_f32_block(const float *TENET_REST
     for (i = 0; i < n_in; ++i) {
         const float xi = x[i];
         const float *TENET_RESTRICT row = w + i * n_out + o;
+        /* the same columns PREFETCH_ROWS rows on (this row near the end: never past the array) */
+        const float *ahead = w + (i + TENET_F32_PREFETCH_ROWS < n_in ? i + TENET_F32_PREFETCH_ROWS : i) * n_out + o;
         TENET_F32_UNROLL
         for (k = 0; k < nv; ++k) {
             tenet_f32_vec wk;
+            if (TENET_F32_PREFETCH_ROWS && (k * TENET_F32_VW) % 16 == 0) { /* one hint per 64-byte line */
+                __builtin_prefetch(ahead + k * TENET_F32_VW, 0, 3);
+            }
             __builtin_memcpy(&wk, row + k * TENET_F32_VW, sizeof wk);
             acc[k] = acc[k] + xi * wk;
         }
