@@ -103,7 +103,7 @@ class TrainConfig:
     quantities: str = option("off", "on: read the quantities of each sentence (speed, heading, goal position, "
                                     "direction; tenet/quantities.py) and feed them beside the embedding into g; "
                                     "off: the text embedding alone", choices=("off", "on"))
-    eval_every: int = option(5000, "steps between quick held-out evaluations (0 = off)")
+    eval_every: int = option(5000, "steps between quick evaluations (MT10/MT50: val goals, training sentences; 0 = off)")
     eval_episodes: int = option(2, "episodes per task in a quick evaluation")
     threads: int = option(1, "torch threads (one is fastest for these sizes on 2 cores)")
     device: str = option("cpu", "cpu, or cuda (refused where torch sees no GPU); under torchrun cpu uses gloo, cuda "
@@ -431,8 +431,9 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
         if args.eval_every and (step + 1) % args.eval_every == 0 and step + 1 < args.steps and main_rank:
             quick = quick_eval(ema.model if ema else model, suite, encoder, obs_mean, obs_std, args.eval_episodes,
                                args.seed, tasks, slots)
+            split, level = quick_eval_split(suite)
             history[-1][f"eval/{suite.metric}"] = quick
-            tqdm.write(f"{PROG}: step {step + 1}: held-out {suite.metric} {quick:.3f} (l0_test, "
+            tqdm.write(f"{PROG}: step {step + 1}: {split} {suite.metric} {quick:.3f} ({level} sentences, "
                        f"{args.eval_episodes} ep/task)", file=sys.stderr)
     bar.close()
     train_seconds = time.time() - started
@@ -462,22 +463,31 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
     return out
 
 
+def quick_eval_split(suite: Suite) -> tuple[str, str]:
+    """(split, description level) of the progress evaluation: the validation variations with the
+    training sentences where the suite has them (MT10/MT50), so watching a run never looks at the
+    test goals or the held-out sentences; else the test variations and held-out L0 sentences."""
+    return ("val", "l0") if "val" in suite.splits else ("test", "l0_test")
+
+
 def quick_eval(model: TeNet, suite: Suite, encoder: TextEncoder, obs_mean: np.ndarray, obs_std: np.ndarray,
                episodes: int, seed: int, model_tasks: list[str], slots: tuple[QuantitySlot, ...] = ()) -> float:
-    """Mean success (or return, by the suite's metric) over held-out L0 sentences and test
-    variations, a few episodes per task."""
+    """Mean success (or return, by the suite's metric) over quick_eval_split's variations and
+    sentences, a few episodes per task."""
     was_training = model.training
     model.eval()
     device = next(model.parameters()).device
     rates = []
     tasks = [t for t in suite.test_tasks if t in set(model_tasks)] or list(suite.test_tasks)
+    split, level = quick_eval_split(suite)
     for task in tasks:
-        texts = suite.descriptions(task, "l0_test")
+        texts = suite.descriptions(task, level)
         with torch.no_grad():
             q = torch.from_numpy(sentence_features(texts, slots)).to(device) if slots else None
             theta, _ = model(torch.from_numpy(encoder.embed(texts, prog=PROG)).to(device), q)
         policies = [TorchPolicy(model.spec, th, obs_mean, obs_std) for th in theta.cpu().numpy()]
-        results = run_episodes(suite, task, [policies[e % len(policies)].act for e in range(episodes)], seed=seed)
+        results = run_episodes(suite, task, [policies[e % len(policies)].act for e in range(episodes)], seed=seed,
+                               split=split)
         rates.append(np.mean([r[suite.metric] for r in results]))
     model.train(was_training)
     return float(np.mean(rates))

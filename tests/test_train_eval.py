@@ -277,3 +277,37 @@ def test_train_help_renders_every_option_and_names_every_suite(capsys):
     assert "option_strings" not in text
     for name in SUITE_NAMES:
         assert name in text
+
+
+class _UnitEncoder:
+    """Stand-in text encoder: a fixed unit vector per sentence (quick_eval only calls embed)."""
+
+    def embed(self, texts, prog="tenet"):
+        rng = np.random.default_rng(len(texts))
+        z = rng.normal(size=(len(texts), 384)).astype(np.float32)
+        return z / np.linalg.norm(z, axis=1, keepdims=True)
+
+
+@pytest.mark.parametrize("suite_name, split, level", [("mt10", "val", "l0"), ("ml1-pick-place", "test", "l0_test")])
+def test_quick_eval_watches_val_goals_with_training_sentences(monkeypatch, tmp_path, suite_name, split, level):
+    """The progress evaluation of tenet-train --eval-every never looks at the test goals or the
+    held-out sentences where the suite has a val split (MT10/MT50); elsewhere it stays on test."""
+    from tenet import train
+    from tenet.checkpoint import load_checkpoint, random_checkpoint
+    from tenet.suites import get_suite
+
+    suite = get_suite(suite_name)
+    ckpt = load_checkpoint(random_checkpoint(tmp_path / "r.safetensors", suite=suite_name))
+    task = suite.test_tasks[0]
+    seen = []
+
+    def fake_run_episodes(suite_, task_, policies, seed=0, split="test", **_):
+        seen.append((task_, split, len(policies)))
+        return [{"success": 1.0, "return": 0.0}] * len(policies)
+
+    monkeypatch.setattr(train, "run_episodes", fake_run_episodes)
+    monkeypatch.setattr(suite, "descriptions", lambda t, lv: [f"{t} {lv} {k}" for k in range(3)] if lv == level
+                        else pytest.fail(f"quick eval read level {lv}"))
+    assert train.quick_eval_split(suite) == (split, level)
+    rate = train.quick_eval(ckpt.model, suite, _UnitEncoder(), ckpt.obs_mean, ckpt.obs_std, 2, 0, [task])
+    assert rate == 1.0 and seen == [(task, split, 2)]
