@@ -203,6 +203,25 @@ def test_one_episode_through_the_shared_protocol(trained, method, tmp_path, caps
     assert "reach-v3" in capsys.readouterr().out
 
 
+def test_val_split_rolls_out_the_val_goals(trained, tmp_path, monkeypatch):
+    """--split val (MT10/MT50) runs the validation variations, and says so in the JSON."""
+    import tenet.baselines.evaluate as baseline_eval
+
+    splits = []
+    real = baseline_eval.run_episodes
+
+    def recording(suite, task, policies, seed=0, split="test", **kw):
+        splits.append(split)
+        return real(suite, task, policies, seed=seed, split=split, **kw)
+
+    monkeypatch.setattr(baseline_eval, "run_episodes", recording)
+    out = tmp_path / "val.json"
+    assert run(["eval", "--checkpoint", str(trained["dt"]), "--tasks", "reach-v3", "--episodes", "1", "--split", "val",
+                "--workers", "1", "--json", str(out)]) == 0
+    assert splits == ["val"] and json.loads(out.read_text())["settings"]["split"] == "val"
+    assert run(["eval", "--checkpoint", str(trained["dt"]), "--suite", "ml1-pick-place", "--split", "val"]) == 2
+
+
 def test_evaluation_uses_tenet_evaluate_run_episodes():
     import tenet.baselines.evaluate as baseline_eval
     import tenet.evaluate

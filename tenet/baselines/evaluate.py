@@ -1,4 +1,5 @@
-"""Evaluating a baseline by the shared protocol: `tenet.evaluate.run_episodes` on the test split.
+"""Evaluating a baseline by the shared protocol: `tenet.evaluate.run_episodes` on the test split
+(or `--split val` on MT10/MT50, for choosing a recipe).
 
 Episode e of a task runs test variation e mod n_variations with seed as tenet-eval's, and (the
 prompted methods) prompt e mod the task's prompts. Prompts are training-seed demonstrations of the
@@ -127,6 +128,7 @@ class Job:
     target_return: float
     prompts: PromptBank | None
     progress: bool = False
+    split: str = "test"  # whose goal variations: "test", or "val" (suites that define it)
 
 
 @lru_cache(maxsize=2)
@@ -152,7 +154,7 @@ def run_job(job: Job) -> dict:
 
     stream = tqdm(policies(), total=job.episodes, desc=f"{PROG} {job.task}", unit="ep", leave=False,
                   disable=None if job.progress else True, file=sys.stderr)
-    episodes = run_episodes(suite, job.task, stream, seed=job.seed, **suite.rollout_options())
+    episodes = run_episodes(suite, job.task, stream, seed=job.seed, split=job.split, **suite.rollout_options())
     return suite.summarize(episodes, job.task, suite.instructed(job.task))
 
 
@@ -200,6 +202,7 @@ def evaluate_baseline(args: BaselineEvalArgs, command: str) -> dict:
     if (suite.obs_dim, suite.act_dim) != (baseline.cfg.obs_dim, baseline.cfg.act_dim):
         raise TenetError(f"checkpoint is for {baseline.cfg.obs_dim}-d obs / {baseline.cfg.act_dim}-d actions, "
                          f"suite {suite.name} has {suite.obs_dim} / {suite.act_dim}")
+    suite.check_split(args.split)
     tasks = list(suite.test_tasks)
     if args.tasks:
         tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
@@ -209,7 +212,8 @@ def evaluate_baseline(args: BaselineEvalArgs, command: str) -> dict:
         baseline, suite, tasks, args.progress)
     targets = target_returns(baseline, tasks, demo_targets)
     jobs = [Job(checkpoint=str(baseline.path), suite=suite.name, task=t, episodes=args.episodes, seed=args.seed,
-                target_return=targets[t], prompts=prompts.get(t), progress=args.workers == 1 and args.progress)
+                target_return=targets[t], prompts=prompts.get(t), progress=args.workers == 1 and args.progress,
+                split=args.split)
             for t in tasks]
     by_return = suite.metric == "return"
     detail: dict[str, dict] = {}
@@ -233,7 +237,7 @@ def evaluate_baseline(args: BaselineEvalArgs, command: str) -> dict:
         "checkpoint": str(baseline.path), "checkpoint_sha256": baseline.sha256, "suite": suite.name,
         "method": baseline.method, "size": baseline.size, "param_count": baseline.param_count,
         "episodes": args.episodes, "seed": args.seed, "train_seed": baseline.config.get("train_args", {}).get("seed"),
-        "split": "test", "workers": args.workers, "target_return": targets, "command": command,
+        "split": args.split, "workers": args.workers, "target_return": targets, "command": command,
         **({"context": cfg.context} if baseline.method != "prompt-dt-hn" else {}),
         **({"prompt": {"steps": cfg.prompt_steps, "episodes": cfg.prompt_episodes,
                        "mode": baseline.config["prompt_mode"], "source": sources}} if cfg.prompt_len else {}),
@@ -247,7 +251,7 @@ def print_table(results: dict) -> None:
     by_return = results["metric"] == "return"
     width = max(12, *(len(t) for t in results["per_task"]))
     print(f"{results['label']}: {'return' if by_return else 'success'} per task "
-          f"({results['settings']['episodes']} episodes each, test split)")
+          f"({results['settings']['episodes']} episodes each, {results['settings']['split']} split)")
     for task, value in results["per_task"].items():
         print(f"{task:<{width}s} {value:9.2f}" if by_return else f"{task:<{width}s} {value:7.2f}")
     mean = results["mean_return"] if by_return else results["mean_success"]

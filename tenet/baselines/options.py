@@ -58,13 +58,15 @@ class BaselineTrainConfig:
 
 @dataclass
 class BaselineEvalArgs:
-    """tenet-baseline eval: the shared protocol (tenet.evaluate.run_episodes) on the test split."""
+    """tenet-baseline eval: the shared protocol (tenet.evaluate.run_episodes) on the test (or val) split."""
 
     checkpoint: str = option("", "a tenet-baseline checkpoint", required=True)
     suite: str | None = option(None, "suite (default: the checkpoint's)")
     tasks: str = option("", "comma-separated subset of the suite's test tasks (default: all)")
     episodes: int = option(50, "rollouts per task (episode e: test variation e mod n, prompt e mod the task's prompts)")
     seed: int = option(0, "evaluation seed")
+    split: str = option("test", "goal variations: test, or val (mt10/mt50: for choosing a recipe without the test "
+                                "data; default: test)", choices=("test", "val"))
     workers: int = option(1, "processes (one task per job)")
     threads: int = option(1, "torch threads per process")
     json: str | None = option(None, "write all results to this JSON file")
