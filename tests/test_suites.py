@@ -263,10 +263,36 @@ def test_repaired_expert_succeeds_where_the_script_fails(suite, task, variation,
         env.close()
 
 
+@pytest.mark.parametrize("task,split,variation,repaired", [
+    # sweep-into: the script's fingers close while descending, land on the cube and press it into
+    # the table; the script then never gets low enough and drags the cube away
+    ("sweep-into-v3", "train", 3, "SweepIntoExpert"),
+    # basketball: the same, the ball pressed from z 0.03 to 0.011
+    ("basketball-v3", "train", 8, "BasketballExpert"),
+])
+def test_late_grip_expert_succeeds_where_the_script_fails(task, split, variation, repaired):
+    """Train variations (where lost demonstrations come from), never the test split."""
+    from tenet.experts import metaworld
+
+    s = get_suite("mt50")
+    expert = make_expert(s, task)
+    assert isinstance(expert, getattr(metaworld, repaired))
+    script = metaworld.MetaWorldExpert(task)
+    env = s.make_env(task, split, variation)
+    try:
+        assert _expert_success(env, lambda o: script.act(o, env), seed=variation) is None
+        assert _expert_success(env, lambda o: expert.act(o, env), seed=variation) is not None
+    finally:
+        env.close()
+
+
 def test_every_other_task_keeps_its_script():
     from tenet.experts.metaworld import MetaWorldExpert
 
     assert type(make_expert(get_suite("mt10"), "push-v3")) is MetaWorldExpert
+    # diagnosed in Dec 2026 (v4) but left to their scripts: no clear mechanical fix
+    for task in ("soccer-v3", "box-close-v3"):
+        assert type(make_expert(get_suite("mt50"), task)) is MetaWorldExpert
 
 
 def _final_reach_distance(env, act, seed: int, steps: int) -> float:

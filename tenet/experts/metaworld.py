@@ -6,7 +6,8 @@ goal (`env.unwrapped._target_pos`); the stored observation stays goal-free.
 
 Three scripted policies are repaired, each at a knife-edge success threshold that its clones
 miss: peg-insert-side-v3 (`PegInsertSideExpert`), reach-v3 (`ReachExpert`) and stick-pull-v3
-(`StickPullExpert`).
+(`StickPullExpert`); two more close their gripper too early and press the object into the table:
+sweep-into-v3 (`SweepIntoExpert`) and basketball-v3 (`BasketballExpert`).
 """
 
 from __future__ import annotations
@@ -48,15 +49,24 @@ class MetaWorldExpert:
         """Where a repaired expert steers the hand instead of the script (None: the script's)."""
         return None
 
+    def grab(self, full: np.ndarray, env: Any) -> float | None:
+        """The gripper effort a repaired expert uses instead of the script's (None: the script's)."""
+        return None
+
     def act_raw(self, obs: np.ndarray, env: Any) -> np.ndarray:
         """The scripted policy's unclipped action (entries may exceed 1), with the hand's motion
-        replaced by a move towards `aim` where a repaired expert gives one."""
+        replaced by a move towards `aim` and the gripper effort by `grab` where a repaired expert
+        gives them."""
         full = self.full_obs(obs, env)
         action = np.asarray(self.policy.get_action(full), dtype=np.float64)
         target = self.aim(full, env)
-        if target is not None:
+        effort = self.grab(full, env)
+        if target is not None or effort is not None:
             action = action.copy()
+        if target is not None:
             action[:3] = move(full[:3], to_xyz=target, p=self.GAIN)
+        if effort is not None:
+            action[3] = effort
         return action
 
     def act(self, obs: np.ndarray, env: Any) -> np.ndarray:
@@ -132,8 +142,58 @@ class StickPullExpert(MetaWorldExpert):
         return target
 
 
+class LateGripExpert(MetaWorldExpert):
+    """A script that closes its gripper while still descending onto the object, made to keep the
+    gripper open until the hand is down at the object (within CLOSE_DZ of its height and 4 cm of
+    it in x-y, as the script's own test); then the script's own effort. Waypoints and gains are
+    the script's."""
+
+    CLOSE_DZ = 0.15  # the scripts' own
+    EFFORT = 1.0
+
+    def grab(self, full: np.ndarray, env: Any) -> float:
+        hand, obj = full[:3], full[4:7]
+        if np.linalg.norm(hand[:2] - obj[:2]) > 0.04 or abs(hand[2] - obj[2]) > self.CLOSE_DZ:
+            return -1.0
+        return self.EFFORT
+
+
+class SweepIntoExpert(LateGripExpert):
+    """Meta-World's sweep-into-v3 script, closing the gripper only once it is down at the cube.
+
+    The script starts closing (effort 0.7) as soon as the hand is within 4 cm of the cube in x-y
+    and 15 cm in height, i.e. while still descending; where the hand arrives over the cube early
+    the fingers are closed before they reach it, land on its top and press it into the table's
+    soft contact (cube centre 0.07 -> 0.035). The hand then rests at z 0.094 and never gets within
+    the script's 4 cm of the sunken cube's height, so the script stays in its "descend" branch for
+    the rest of the episode, dragging the cube towards -y to the hand's limit (all 5 failures on
+    the 50 train variations; each had its gripper at opening 0.43 when the hand passed z = 0.13,
+    every success >= 0.65). Here the gripper closes within 5 cm of the cube's height.
+    Script success: train 0.90, val 0.90; repaired: 1.00, 1.00 (50 each).
+    """
+
+    CLOSE_DZ = 0.05
+    EFFORT = 0.7  # the script's
+
+
+class BasketballExpert(LateGripExpert):
+    """Meta-World's basketball-v3 script, closing the gripper only once it is down at the ball.
+
+    As sweep-into's: the script closes (effort 0.6) from 15 cm above the ball; on train variation
+    8 the closed fingers land on the ball and press it 2 cm into the table (z 0.03 -> 0.011), the
+    hand never gets within the script's 2.5 cm of the ball's height and the script stays in its
+    "descend" branch (drifting in y) to the end; on variation 2 the half-closed fingers take the
+    ball off-centre and it slips out on the way up. Here the gripper closes within 8 cm of the
+    ball's height. Script success: train 0.92, val 1.00; repaired: 1.00, 1.00 (50 each).
+    """
+
+    CLOSE_DZ = 0.08
+    EFFORT = 0.6  # the script's
+
+
 REPAIRED = {"peg-insert-side-v3": PegInsertSideExpert, "reach-v3": ReachExpert,
-            "stick-pull-v3": StickPullExpert}
+            "stick-pull-v3": StickPullExpert, "sweep-into-v3": SweepIntoExpert,
+            "basketball-v3": BasketballExpert}
 
 
 def scripted_expert(env_name: str, goal_hidden: bool = False) -> MetaWorldExpert:
