@@ -168,8 +168,8 @@ class SweepIntoExpert(LateGripExpert):
     the script's 4 cm of the sunken cube's height, so the script stays in its "descend" branch for
     the rest of the episode, dragging the cube towards -y to the hand's limit (all 5 failures on
     the 50 train variations; each had its gripper at opening 0.43 when the hand passed z = 0.13,
-    every success >= 0.65). Here the gripper closes within 5 cm of the cube's height.
-    Script success: train 0.90, val 0.90; repaired: 1.00, 1.00 (50 each).
+    every success >= 0.65). Here the gripper closes within 5 cm of the cube's height
+    (measured successes: docs/notes/2026-12-metaworld-experts.md, v4).
     """
 
     CLOSE_DZ = 0.05
@@ -184,7 +184,7 @@ class BasketballExpert(LateGripExpert):
     hand never gets within the script's 2.5 cm of the ball's height and the script stays in its
     "descend" branch (drifting in y) to the end; on variation 2 the half-closed fingers take the
     ball off-centre and it slips out on the way up. Here the gripper closes within 8 cm of the
-    ball's height. Script success: train 0.92, val 1.00; repaired: 1.00, 1.00 (50 each).
+    ball's height (measured successes: docs/notes/2026-12-metaworld-experts.md, v4).
     """
 
     CLOSE_DZ = 0.08
