@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import importlib
 from functools import lru_cache
-from typing import Callable
 
 import gymnasium as gym
 
@@ -56,7 +55,7 @@ def suite_class(name: str) -> type[Suite]:
         raise TenetError(f"unknown suite {base!r} (expected one of {', '.join(SUITE_NAMES)})") from None
     cls = getattr(importlib.import_module(module_name), class_name)
     if count is not None and not getattr(cls, "takes_task_count", False):
-        with_counts = [n for n in suites_with(lambda c: getattr(c, "takes_task_count", False)) if n != base]
+        with_counts = [n for n in SUITE_NAMES if n != base and getattr(_class_of(n), "takes_task_count", False)]
         raise TenetError(f"suite {base} takes no task count (got {name!r}; suites with one: {', '.join(with_counts)})")
     return cls
 
@@ -64,12 +63,6 @@ def suite_class(name: str) -> type[Suite]:
 def _class_of(name: str) -> type[Suite]:
     module_name, class_name = SUITES[name].split(":")
     return getattr(importlib.import_module(module_name), class_name)
-
-
-def suites_with(has: Callable[[type[Suite]], bool]) -> list[str]:
-    """The registered suites whose class `has` what is asked (imports every suite module: for
-    error messages, not for hot paths)."""
-    return [n for n in SUITE_NAMES if has(_class_of(n))]
 
 
 def get_suite(name: str) -> Suite:
