@@ -90,6 +90,8 @@ def _main(argv: list[str] | None) -> int:
         config = replace(config, progress=False)
     try:
         _run(config, guided, rotation, grounding, command)
+        if group is not None:
+            group.barrier()  # no rank leaves the group while another still works (rank 0 writes the file)
     finally:
         distributed.teardown()
     return 0
