@@ -34,8 +34,9 @@ from tqdm import tqdm
 
 from tenet import distributed
 from tenet.checkpoint import save_checkpoint
+from tenet.cli import warn
 from tenet.cli.options import option
-from tenet.data.collect import load_demos
+from tenet.data.collect import load_demos, repeat_warning
 from tenet.data.naming import suite_slug
 from tenet.data.store import Demos
 from tenet.errors import TenetError
@@ -263,6 +264,9 @@ def plan_run(config: TrainConfig, suite: Suite) -> tuple[list[str], Path]:
 def plain_demos(config: TrainConfig, suite: Suite, tasks: list[str]) -> Demos:
     """The run's expert demonstrations (collected once, then cached)."""
     episodes, dart = suite.collection(config.episodes, config.dart)
+    repeats = repeat_warning(suite, episodes, dart, tasks)
+    if repeats and distributed.env_rank() == 0:
+        warn(PROG, repeats)
     return load_demos(suite, episodes, dart_sigma=dart, seed=config.data_seed, tasks=tasks, workers=config.workers,
                       progress=config.progress, expert=config.expert)
 

@@ -86,6 +86,36 @@ def test_dart_labels_are_clean_and_clipped_executed_actions_noisy(cache):
     assert not np.allclose(r, r8)
 
 
+def test_noise_free_meta_world_episodes_replay_on_a_repeated_variation():
+    """Why tenet-collect warns past 50 noise-free Meta-World episodes per task: the reset seed does
+    not move the objects and the script is deterministic, so the same variation gives the same
+    episode; DART noise makes them differ."""
+    s = get_suite("mt10")
+    task = "reach-v3"
+    expert = make_expert(s, task)
+    env = s.make_env(task, "train", 3)
+    try:
+        first, second = (collect.run_episode(env, expert, collect.task_rng(0, task), 0.0, 60, reset_seed=k)
+                         for k in (3, 53))
+        np.testing.assert_array_equal(first["obs"], second["obs"])
+        noisy = collect.run_episode(env, expert, collect.task_rng(0, task), 0.1, 60, reset_seed=53)
+        n = min(len(noisy["obs"]), len(first["obs"]))
+        assert np.abs(noisy["obs"][1:n] - first["obs"][1:n]).max() > 1e-3
+    finally:
+        env.close()
+    assert s.repeated_episodes(task, 50, 0.0) == 0 and s.repeated_episodes(task, 80, 0.0) == 30
+    assert s.repeated_episodes(task, 80, 0.1) == 0
+    assert get_suite("cheetah-vel").repeated_episodes("vel-0.075", 80, 0.0) == 0  # resets are seeded there
+
+
+def test_repeat_warning_names_the_replayed_episodes():
+    text = collect.repeat_warning("mt50", 100, 0.0)
+    assert "episodes 51-100 of each task replay episodes 1-50" in text and "--dart" in text
+    assert collect.repeat_warning("mt50", 100, 0.1) is None
+    assert collect.repeat_warning("mt10", 40, 0.0) is None
+    assert collect.repeat_warning("ant-dir", 200, 0.0) is None
+
+
 def test_resume_reuse_and_worker_count_independence(cache):
     s = get_suite("mt10")
     tasks = ["reach-v3", "drawer-close-v3"]

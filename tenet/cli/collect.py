@@ -17,9 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from tenet import ray_backend
-from tenet.cli import run_main
+from tenet.cli import run_main, warn
 from tenet.cli.options import option, parse
-from tenet.data.collect import collect
+from tenet.data.collect import collect, repeat_warning
 from tenet.data.store import Demos, read_dataset
 from tenet.suites import SUITE_NAMES, get_suite
 
@@ -52,6 +52,9 @@ def _main(argv: list[str] | None) -> int:
         for t in tasks:
             suite.check_task(t)
     episodes, dart = suite.collection(args.episodes, args.dart)
+    repeats = repeat_warning(suite, episodes, dart, tasks)
+    if repeats:
+        warn(PROG, repeats)
     t0 = time.perf_counter()
     did = collect(suite, episodes, dart, args.seed, tasks, workers=args.workers,
                   progress=not args.no_progress, expert=args.expert, ray=args.ray)

@@ -46,6 +46,20 @@ def _check_args(episodes_per_task: int, dart_sigma: float, workers: int = 1) -> 
         raise TenetError(f"dart sigma must be in [0, 10) (got {dart_sigma})")
 
 
+def repeat_warning(suite: Any, episodes: int, dart_sigma: float, tasks: list[str] | None = None) -> str | None:
+    """The warning for a collection whose later episodes replay earlier ones exactly, byte for
+    byte (more episodes than train variations, no noise, deterministic resets); None if none do."""
+    s = as_suite(suite)
+    names = resolve_tasks(s, tasks)
+    repeated = max((s.repeated_episodes(t, episodes, dart_sigma) for t in names), default=0)
+    if repeated == 0:
+        return None
+    distinct = episodes - repeated
+    return (f"{s.name} has {distinct} train variations per task and resets that do not move its objects: "
+            f"with --dart 0 episodes {distinct + 1}-{episodes} of each task replay episodes 1-{repeated} "
+            f"exactly (DART noise, --dart > 0, makes every episode its own)")
+
+
 def task_rng(seed: int, task: str) -> np.random.Generator:
     """Per-task RNG: the same noise whatever the worker count or the task subset."""
     return np.random.default_rng([int(seed), zlib.crc32(task.encode())])

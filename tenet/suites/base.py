@@ -87,11 +87,22 @@ class Suite:
     """Expert episodes per task when a collection does not say (tenet-collect)."""
     default_dart: float = 0.0
     """DART noise std on executed actions when a collection does not say (tenet-collect)."""
+    resets_repeat: bool = False
+    """True where a reset seed does not move the start state (the goal variation fixes it, as in
+    Meta-World), so a deterministic expert without DART noise replays an episode exactly every
+    n_variations episodes."""
 
     def collection(self, episodes: int | None, dart: float | None) -> tuple[int, float]:
         """Expert episodes per task and DART noise of a collection: the given ones, else the suite's."""
         return (self.default_episodes if episodes is None else episodes,
                 self.default_dart if dart is None else dart)
+
+    def repeated_episodes(self, task: str, episodes: int, dart: float) -> int:
+        """How many of a task's `episodes` (a collection's, on the train variations) replay an
+        earlier one exactly: a scripted expert on a repeated variation, with no noise."""
+        if not self.resets_repeat or dart > 0:
+            return 0
+        return max(0, int(episodes) - self.n_variations(task, "train"))
 
     @property
     def keeps_failed_episodes(self) -> bool:

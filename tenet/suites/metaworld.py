@@ -231,6 +231,7 @@ class MetaWorldSuite(Suite):
     post_success_steps = 20
     dataset_version = 1
     goal_hidden = False
+    resets_repeat = True  # the variation places every object; the scripts are deterministic
     obs_table = OBS_TABLE
     act_table = ACT_TABLE
 
