@@ -6,11 +6,14 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from tenet.errors import TenetError
 from tenet.recipes.comparison import cells_from_results, table
+
+EVALS = Path(__file__).resolve().parents[1] / "docs" / "results" / "evals"
 
 
 def result(path, suite="mt10", grounding="none", quantities="off", value=0.9, sha="a", l1=None, seed=0,
@@ -73,3 +76,14 @@ def test_command_writes_figure_and_table_and_refuses_bad_input(tmp_path):
                              text=True, timeout=120)
         assert bad.returncode == 2 and message in bad.stderr and "Traceback" not in bad.stderr
     assert not (tmp_path / "x.gif").exists()
+
+
+def test_committed_records_are_results_of_distinct_runs():
+    """docs/results/evals/ (the published comparison's inputs): every record reads as a result, and no
+    run is there twice, in one cell or across cells."""
+    files = sorted(EVALS.glob("*.json"))
+    assert files, f"no records in {EVALS}"
+    cells = cells_from_results(files)
+    table(cells)
+    runs = [json.loads(f.read_text(encoding="utf-8"))["settings"]["checkpoint_sha256"] for f in files]
+    assert len(set(runs)) == len(runs) == sum(len(c.values) for c in cells)

@@ -4,6 +4,11 @@ results.
 
     python -m tenet.recipes.comparison RESULTS.json ... --figure comparison.png --table comparison.md
 
+The inputs of the published figure and table live in docs/results/evals/, one file per evaluated run
+(those from before 22 Dec 2026 are transcribed from the docs' tables; their JSONs were not kept):
+
+    python -m tenet.recipes.comparison docs/results/evals/*.json --figure docs/results/comparison.png --table comparison.md
+
 Each results file is one evaluated checkpoint; files that share (suite, grounding, quantities)
 are the seeds of one cell (their checkpoints must differ, so a result given twice is refused rather
 than counted as another seed). The table lists every cell with its per-seed values and the
