@@ -269,8 +269,10 @@ def test_repaired_expert_succeeds_where_the_script_fails(suite, task, variation,
     ("sweep-into-v3", "train", 3, "SweepIntoExpert"),
     # basketball: the same, the ball pressed from z 0.03 to 0.011
     ("basketball-v3", "train", 8, "BasketballExpert"),
+    # soccer: the script's one-axis pushes knock the ball to the table's edge
+    ("soccer-v3", "train", 36, "SoccerExpert"),
 ])
-def test_late_grip_expert_succeeds_where_the_script_fails(task, split, variation, repaired):
+def test_repaired_expert_succeeds_where_the_script_fails(task, split, variation, repaired):
     """Train variations (where lost demonstrations come from), never the test split."""
     from tenet.experts import metaworld
 
@@ -290,8 +292,8 @@ def test_every_other_task_keeps_its_script():
     from tenet.experts.metaworld import MetaWorldExpert
 
     assert type(make_expert(get_suite("mt10"), "push-v3")) is MetaWorldExpert
-    # diagnosed in Dec 2026 (v4) but left to their scripts: no clear mechanical fix
-    for task in ("soccer-v3", "box-close-v3"):
+    # diagnosed in Dec 2026 but left to their scripts: no clear mechanical fix
+    for task in ("box-close-v3", "disassemble-v3"):
         assert type(make_expert(get_suite("mt50"), task)) is MetaWorldExpert
 
 

@@ -191,9 +191,58 @@ class BasketballExpert(LateGripExpert):
     EFFORT = 0.6  # the script's
 
 
+class SoccerExpert(MetaWorldExpert):
+    """Meta-World's soccer-v3 script replaced by a push along the line from the ball to the goal.
+
+    The script pushes along one axis at a time (from the side while the ball is more than 5 cm
+    off the goal in x, else from behind) at gain 25; the ball rolls on past the band's edge, the
+    push point jumps to its other side and the hand goes straight there, through the ball, and
+    knocks it to the table's edge (every script failure on the train and val variations). Here the
+    hand gets behind the ball on the ball-goal line (over the ball, at 12 cm, when it is beside or
+    ahead of it), and only once within 1 cm of that line and low does it push, at gain 10, towards
+    a point 4.5 cm past the ball, so the ball is pushed, not struck. Gripper closed throughout, as
+    the script's (measured: docs/notes/2026-12-metaworld-experts.md, v5).
+    """
+
+    BACK = 0.05  # the start point, behind the ball on the line
+    LINE = 0.01  # how far off the line the hand may be and still push
+    HIGH = 0.12  # height of the way over the ball
+    LOW = 0.03  # pushing height (the hand's fingers stop it near 0.05)
+    DOWN = 0.07  # below this the hand counts as down at the ball
+    PUSH_GAIN = 10.0
+    THROUGH = 0.045  # the push aims this far past the ball
+
+    def act_raw(self, obs: np.ndarray, env: Any) -> np.ndarray:
+        full = self.full_obs(obs, env)
+        hand, ball, goal = full[:3], full[4:7], full[GOAL]
+        line = goal[:2] - ball[:2]
+        u = line / max(float(np.linalg.norm(line)), 1e-6)
+        rel = hand[:2] - ball[:2]
+        along = float(rel @ u)  # < 0: behind the ball
+        lateral = float(np.linalg.norm(rel - along * u))
+        start = ball[:2] - self.BACK * u
+        gain = self.GAIN
+        if along < -0.02 and lateral < self.LINE and hand[2] < self.DOWN:
+            target, gain = np.array([*(ball[:2] + self.THROUGH * u), self.LOW]), self.PUSH_GAIN
+        else:
+            blocked = float(np.linalg.norm(rel)) < 0.06 and along > -0.03  # beside or ahead of the ball
+            away = float(np.linalg.norm(hand[:2] - start))
+            if blocked and hand[2] < self.HIGH - 0.02:
+                target = np.array([hand[0], hand[1], self.HIGH])  # up first
+            elif away > 0.01 and (blocked or hand[2] > self.DOWN):
+                height = self.HIGH if blocked else float(np.clip(hand[2], self.LOW, self.HIGH))
+                target = np.array([*start, height])
+            else:
+                target = np.array([*start, self.LOW])
+        action = np.zeros(4)
+        action[:3] = move(full[:3], to_xyz=target, p=gain)
+        action[3] = 1.0
+        return action
+
+
 REPAIRED = {"peg-insert-side-v3": PegInsertSideExpert, "reach-v3": ReachExpert,
             "stick-pull-v3": StickPullExpert, "sweep-into-v3": SweepIntoExpert,
-            "basketball-v3": BasketballExpert}
+            "basketball-v3": BasketballExpert, "soccer-v3": SoccerExpert}
 
 
 def scripted_expert(env_name: str, goal_hidden: bool = False) -> MetaWorldExpert:
