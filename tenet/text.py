@@ -94,9 +94,9 @@ class TextEncoder:
 
     @property
     def cache_key(self) -> str:
-        # "one": vectors made one sentence per forward pass (see _encode); older batched entries differ
-        # in the last bits and are not mixed in
-        return hashlib.sha256(f"{self.id}|{self.pooling}|{self.max_tokens}|one".encode()).hexdigest()[:16]
+        # "one": vectors made one sentence per forward pass, "1t" on one torch thread (see _encode);
+        # older entries differ in the last bits and are not mixed in
+        return hashlib.sha256(f"{self.id}|{self.pooling}|{self.max_tokens}|one|1t".encode()).hexdigest()[:16]
 
     def embed(self, texts: list[str], prog: str = "tenet") -> np.ndarray:
         """Embed sentences, (n, dim) float32 unit vectors; cached on disk by (encoder, text)."""
@@ -123,7 +123,8 @@ class TextEncoder:
         """One sentence per forward pass by default: in a padded batch a sentence's vector depends
         in its last bits on the other sentences' lengths, so training (many sentences, some cached)
         and export (one sentence) would embed the same words differently, and two identical runs
-        could differ through what the cache already held."""
+        could differ through what the cache already held. On one torch thread whatever the caller
+        set, for the same reason: torch's sums split across threads round differently."""
         for t in texts:
             n = self.count_tokens(t)
             if n > self.max_tokens:
@@ -131,6 +132,15 @@ class TextEncoder:
                     f"{prog}: warning: instruction has {n} tokens, truncated to the encoder limit of {self.max_tokens}",
                     file=sys.stderr,
                 )
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            out = self._encode_batches(texts, batch_size)
+        finally:
+            torch.set_num_threads(threads)
+        return np.concatenate(out)
+
+    def _encode_batches(self, texts: list[str], batch_size: int) -> list[np.ndarray]:
         out = []
         for i in range(0, len(texts), batch_size):
             hidden, attention = self._hidden_states(texts[i : i + batch_size])  # (B, L, dim), (B, L)
@@ -143,7 +153,7 @@ class TextEncoder:
                 pooled = hidden[torch.arange(hidden.shape[0]), attention.sum(1) - 1]
             pooled = torch.nn.functional.normalize(pooled.float(), dim=-1)
             out.append(pooled.numpy().astype(np.float32))
-        return np.concatenate(out)
+        return out
 
 
 class EmbeddingCache:
