@@ -7,11 +7,10 @@ can check its sentences before it imports anything heavy.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-import numpy as np
-
 from tenet.errors import TenetError
+from tenet.nearest import Nearest, nearest_training_text
+
+__all__ = ["EXTRAPOLATION_COSINE", "Nearest", "check_distinct", "nearest_training_text", "normalise_sentence"]
 
 # Below this cosine similarity to every training description we call the sentence an
 # extrapolation. Measured with all-MiniLM-L6-v2 against the MT50 training (l0) descriptions
@@ -21,14 +20,6 @@ from tenet.errors import TenetError
 # weather today", ...) 0.13-0.33. 0.4 sits in the gap.
 EXTRAPOLATION_COSINE = 0.4
 
-
-@dataclass(frozen=True)
-class Nearest:
-    """The training description closest to the sentence (cosine similarity of unit embeddings)."""
-
-    task: str
-    text: str
-    cosine: float
 
 def normalise_sentence(words: str | list[str]) -> str:
     """Join positional words with single spaces; an empty sentence is a user error."""
@@ -56,15 +47,3 @@ def check_distinct(sentences: list[str]) -> None:
                              f'differ only in letter case, which the text encoder does not see: both would get '
                              f'the same weights (give each task once)')
         seen[folded] = k
-
-
-def nearest_training_text(ckpt, embedding: np.ndarray) -> Nearest:
-    """Training description with the highest cosine similarity (embeddings are unit vectors)."""
-    train = np.asarray(ckpt.train_embeddings, dtype=np.float64)
-    if train.shape[0] == 0:
-        raise TenetError(f"checkpoint '{ckpt.path}' carries no training descriptions")
-    z = np.asarray(embedding, dtype=np.float64)
-    norms = np.linalg.norm(train, axis=1) * max(np.linalg.norm(z), 1e-12)
-    cos = (train @ z) / np.maximum(norms, 1e-12)
-    k = int(np.argmax(cos))  # first maximum: deterministic on ties
-    return Nearest(task=ckpt.train_text_tasks[k], text=ckpt.train_texts[k], cosine=float(cos[k]))

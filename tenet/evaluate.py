@@ -44,10 +44,12 @@ from tenet.checkpoint import Checkpoint, load_checkpoint
 from tenet.cli import warn
 from tenet.cli.options import option
 from tenet.errors import TenetError
+from tenet.nearest import nearest_training_text
 from tenet.paths import cache_dir, check_output_path, write_atomic
 from tenet.policy import TorchPolicy
 from tenet.quantities import describe, reading_notes
 from tenet.recipes.plot import check_plot_path
+from tenet.sentence_sets import load_sentence_set
 from tenet.runtime import limit_threads
 from tenet.suites import Suite, get_suite
 from tenet.suites.metrics import VELOCITY_WINDOW, achieved_velocity, walked_heading
@@ -56,6 +58,8 @@ from tenet.workers import die_with_parent
 
 PROG = "tenet-eval"
 LEVELS = {"L0": "l0_test", "L1": "l1", "L2": "l2", "TRAIN": "l0"}
+SENTENCES = "SENTENCES"
+"""The level of a `--sentences` set: a cell per sentence, a task's score the mean of its sentences'."""
 """Evaluation level -> suite description level; TRAIN: the sentences the checkpoint was trained on."""
 SPLITS = ("test", "val")
 """Evaluation splits (train is what a checkpoint was fitted on); "val" where the suite defines it."""
@@ -146,6 +150,9 @@ class EvalArgs:
                                 "without the test data; default: test)", choices=SPLITS)
     instruction: str | None = option(None, "evaluate one free-form sentence (needs --task)")
     task: str | None = option(None, "task on which --instruction is evaluated")
+    sentences: str | None = option(None, "score every sentence of a set on its own: a JSON file {task: [sentences]}, or "
+                                         "a shipped set's name (mt50-everyday-v, mt50-everyday-blind, ...); "
+                                         "--episodes rollouts per sentence, in place of --levels")
     encoder: str | None = option(None, "local encoder directory if not where the checkpoint says")
     backend: str = option("torch", "torch, or c: the exported C policy drives the env and torch is compared each step",
                           choices=("torch", "c"))
@@ -163,6 +170,16 @@ class EvalArgs:
                              nargs="?", const=ray_backend.LOCAL, metavar="ADDRESS")
 
 
+def level_sentences(ckpt: Checkpoint, suite: Suite, task: str, level: str) -> list[str]:
+    """A task's sentences at a level; TRAIN: those the checkpoint was trained on, which may be
+    fewer than the suite's lists hold today (lists grow; an old checkpoint keeps its own)."""
+    if level == "TRAIN":
+        own = [text for text, t in zip(ckpt.train_texts, ckpt.train_text_tasks) if t == task]
+        if own:
+            return own
+    return suite.descriptions(task, LEVELS[level])
+
+
 def trained_tasks(ckpt, suite) -> list[str]:
     """The suite's training tasks this checkpoint saw (a --tasks subset, or all of them)."""
     seen = set(ckpt.train_text_tasks)
@@ -177,6 +194,8 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
         raise TenetError("--precision int8 needs --backend c (the torch policy is float32)")
     if (args.instruction is None) != (args.task is None):
         raise TenetError("--instruction and --task go together")
+    if args.sentences is not None and (args.instruction is not None or args.tasks or args.levels != "L0"):
+        raise TenetError("--sentences gives the tasks and sentences itself: not with --instruction, --tasks or --levels")
     if args.backend == "c" and c_policy is None:
         raise TenetError("--backend c needs the exporter (tenet.codegen), which this caller did not hand in")
     if args.json:
@@ -199,13 +218,17 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
         sentence = check_instruction(args.instruction)
         sentence_sets = {"custom": {args.task: [sentence]}}
         report_quantities(ckpt, sentence)
+    elif args.sentences is not None:
+        own = load_sentence_set(args.sentences, suite)
+        tasks = list(own)
+        sentence_sets = {SENTENCES: own}
     else:
         tasks = list(suite.test_tasks)
         if args.tasks:
             tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
             for t in tasks:
                 suite.check_task(t)
-        sentence_sets = {lvl: {t: suite.descriptions(t, LEVELS[lvl]) for t in tasks} for lvl in levels}
+        sentence_sets = {lvl: {t: level_sentences(ckpt, suite, t, lvl) for t in tasks} for lvl in levels}
     by_return = suite.metric == "return"
     velocity = suite.goal_quantity == "velocity"
     ood = args.ood_velocity if args.ood_velocity is not None else (OOD_VELOCITY if args.plot else None)
@@ -223,9 +246,11 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
     print(f"{PROG}: checkpoint {ckpt.path.name}: grounding {variant(ckpt)}, quantities "
           f"{', '.join(s.name for s in ckpt.quantity_slots) or 'off'}", file=sys.stderr, flush=True)
 
+    own_sentences = args.instruction is not None or args.sentences is not None
+
     def instructed(task: str, texts: list[str]) -> float | None:
-        """What the sentences ask for (the suite's number); its own for a free-form instruction."""
-        return suite.instructed(task, texts[0] if args.instruction is not None else None)
+        """What the sentences ask for (the suite's number); a free-form sentence's own."""
+        return suite.instructed(task, texts[0] if own_sentences else None)
 
     def job(level: str, task: str, texts: list[str], **extra) -> Job:
         return Job(level=level, task=task, texts=texts, embeddings=encoder.embed(texts, prog=PROG),
@@ -233,8 +258,12 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
                    split=args.split, precision=args.precision, c_policy=c_policy if args.backend == "c" else None,
                    progress=args.workers == 1 and args.ray is None, **extra)
 
-    jobs = [job(level, task, per_task[task], instructed=instructed(task, per_task[task]))
-            for level, per_task in sentence_sets.items() for task in tasks]
+    if args.sentences is not None:  # a cell per sentence
+        jobs = [job(SENTENCES, task, [text], instructed=instructed(task, [text]))
+                for task in tasks for text in sentence_sets[SENTENCES][task]]
+    else:
+        jobs = [job(level, task, per_task[task], instructed=instructed(task, per_task[task]))
+                for level, per_task in sentence_sets.items() for task in tasks]
     if ood is not None:  # beyond the training range: scored per level, never averaged in
         jobs += [job(level, suite.task_name(ood), suite.goal_descriptions(ood, LEVELS[level]), goal=float(ood),
                      instructed=float(ood), extrapolation=True) for level in sentence_sets]
@@ -246,6 +275,13 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
         cell = results["levels"][job_.level]
         if job_.extrapolation:
             cell.setdefault("extrapolation", {})[job_.task] = detail
+        elif job_.level == SENTENCES:
+            near = nearest_training_text(ckpt, job_.embeddings[0])
+            cell["detail"][f"{job_.task} | {job_.texts[0]}"] = detail
+            results.setdefault("sentences", []).append({
+                "task": job_.task, "sentence": job_.texts[0],
+                "score": detail["mean_return"] if by_return else detail["success"],
+                "nearest_task": near.task, "nearest_text": near.text, "nearest_cosine": round(near.cosine, 4)})
         else:
             cell["per_task"][job_.task] = detail["mean_return"] if by_return else detail["success"]
             cell["detail"][job_.task] = detail
@@ -262,15 +298,23 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
                 line += f"  heading |err| {detail['heading_abs_error']:.1f} deg"
         else:
             line = f"success {detail['success']:.2f}"
-        print(f"{PROG}: [{job_.level}] {job_.task:<28s} {line}{gaps}", file=sys.stderr, flush=True)
-    for level in results["levels"].values():
+        said = f"  {job_.texts[0]!r}" if job_.level == SENTENCES else ""
+        print(f"{PROG}: [{job_.level}] {job_.task:<28s} {line}{gaps}{said}", file=sys.stderr, flush=True)
+    if args.sentences is not None:  # a task's score: the mean of its sentences'
+        for task in tasks:
+            scores = [r["score"] for r in results["sentences"] if r["task"] == task]
+            results["levels"][SENTENCES]["per_task"][task] = float(np.mean(scores))
+    for name, level in results["levels"].items():
+        # a sentence set's mean weighs every sentence once (its tasks may have different counts)
+        scores = ([r["score"] for r in results["sentences"]] if name == SENTENCES
+                  else list(level["per_task"].values()))
         if by_return:
-            level["mean_return"] = float(np.mean(list(level["per_task"].values())))
+            level["mean_return"] = float(np.mean(scores))
             for key in FOLLOWED:
                 if all(key in d for d in level["detail"].values()):
                     level[f"mean_{key}"] = float(np.mean([d[key] for d in level["detail"].values()]))
         else:
-            level["mean_success"] = float(np.mean(list(level["per_task"].values())))
+            level["mean_success"] = float(np.mean(scores))
     if args.backend == "c":
         for key in ("max_abs_action_delta_c_vs_torch", "max_abs_action_delta_c_vs_reference"):
             results[key] = max(d[key] for lvl in results["levels"].values()
@@ -288,7 +332,7 @@ def evaluate(args: EvalArgs, command: str = "tenet-eval", c_policy: PolicyFactor
             "seed": args.seed, "train_seed": ckpt.config.get("train_args", {}).get("seed"), "backend": args.backend, "precision": args.precision, "split": args.split,
             "workers": args.workers, **({"ray": args.ray} if args.ray is not None else {}),
             "quantities": [s.name for s in ckpt.quantity_slots] or "off", "grounding": variant(ckpt),
-            "instruction": args.instruction, "task": args.task,
+            "instruction": args.instruction, "task": args.task, "sentences": args.sentences,
             "command": command,
             **({"metric": "return", "max_steps": suite.max_steps} if by_return else {}),
             **({"velocity_window": VELOCITY_WINDOW, "ood_velocity": ood,
@@ -430,6 +474,9 @@ def _compared(c_policy, torch_policy: Policy, max_delta: dict) -> Policy:
 
 
 def print_table(results: dict) -> None:
+    if "sentences" in results:
+        print_sentence_table(results)
+        return
     if results.get("metric") == "return":
         print_return_table(results)
         return
@@ -440,6 +487,25 @@ def print_table(results: dict) -> None:
     for t in tasks:
         print(f"{t:<{width}s} " + " ".join(f"{results['levels'][lvl]['per_task'][t]:7.2f}" for lvl in levels))
     print(f"{'mean':<{width}s} " + " ".join(f"{results['levels'][lvl]['mean_success']:7.3f}" for lvl in levels))
+
+
+def print_sentence_table(results: dict) -> None:
+    """A row per sentence of a `--sentences` set: its score, the task of the nearest training
+    description (what the policy was generated nearest to) and the sentence."""
+    rows = results["sentences"]
+    by_return = results.get("metric") == "return"
+    width = max(12, *(len(r["task"]) for r in rows))
+    near_width = max(12, *(len(r["nearest_task"]) for r in rows))
+    print(f"{'task':<{width}s} {'return' if by_return else 'success':>8s} {'nearest task':<{near_width}s} cosine  sentence")
+    for r in rows:
+        mark = " " if r["nearest_task"] == r["task"] else "*"
+        print(f"{r['task']:<{width}s} {r['score']:8.2f} {r['nearest_task']:<{near_width}s}{mark}{r['nearest_cosine']:6.3f}  "
+              f"{r['sentence']}")
+    level = results["levels"][SENTENCES]
+    mean = level["mean_return"] if by_return else level["mean_success"]
+    right = sum(r["nearest_task"] == r["task"] for r in rows)
+    print(f"{'mean':<{width}s} {mean:8.3f}  over {len(rows)} sentences; nearest training description of the "
+          f"right task for {right} ({results['settings']['episodes']} episodes per sentence; * another task's)")
 
 
 def print_return_table(results: dict) -> None:

@@ -198,3 +198,22 @@ def test_ml1_l2_longer_than_l0(ml1: dict) -> None:
         return sum(_words(t) for t in ml1[level]) / len(ml1[level])
 
     assert mean("l2") > mean("l0")
+
+
+# ------------------------------------------------------------------ everyday sentence sets
+
+
+def test_shipped_everyday_sets_name_mt50_tasks_outside_mt10(mt50_names: list[str]) -> None:
+    from metaworld.env_dict import MT10_V3
+
+    from tenet.sentence_sets import shipped_sets
+
+    names = shipped_sets()
+    assert {"mt50-everyday-v", "mt50-everyday-blind"} <= set(names)
+    for name in names:
+        data = _load(f"everyday/{name}.json")
+        assert data["suite"] == "mt50" and data["about"]
+        tasks = data["tasks"]
+        assert set(tasks) <= set(mt50_names) - set(MT10_V3), name
+        assert all(len(texts) == 2 and all(isinstance(s, str) and s.strip() == s and s for s in texts)
+                   for texts in tasks.values()), name

@@ -39,3 +39,22 @@ def test_no_held_out_sentence_is_a_training_sentence_or_near_one(suite_name):
     pairs = [(held[i], train[j], round(float(cos[i, j]), 3)) for i, j in worst[:5]]
     near = len(np.unique(worst[:, 0]))
     assert near <= KNOWN_NEAR.get(suite_name, 0), f"{near} near duplicates (cosine >= {NEAR}), e.g. {pairs}"
+
+
+EVERYDAY_NEAR = {"mt50-everyday-v": 6, "mt50-everyday-blind": 24, "mt50-everyday-blind2": 3}
+"""Training (l0) sentences of MT50 within 0.97 of an everyday set's sentence, counted per set when
+the set was added: the everyday sets were written blind to the training lists, and common phrasings
+("Shut the door.") came out the same.  New training sentences may not add to the count."""
+
+
+@pytest.mark.parametrize("name", sorted(EVERYDAY_NEAR))
+def test_training_sentences_add_no_near_duplicate_of_an_everyday_set(name):
+    from tenet.sentence_sets import load_sentence_set
+
+    suite = get_suite("mt50")
+    train = [t for task in suite.task_names for t in suite.descriptions(task, "l0")]
+    held = [s for texts in load_sentence_set(name, suite).values() for s in texts]
+    encoder = load_encoder("minilm")
+    cos = encoder.embed(held) @ encoder.embed(train).T
+    near = int((cos.max(axis=1) >= NEAR).sum())
+    assert near <= EVERYDAY_NEAR[name], f"{near} sentences of {name} have a training sentence within {NEAR}"

@@ -124,6 +124,22 @@ def test_validation_uses_the_val_goals_and_the_training_sentences(tiny_ckpt, tmp
     assert cell.split == "val" and cell.texts == trained and trained == get_suite("mt10").descriptions("reach-v3", "l0")
 
 
+def test_validation_keeps_the_checkpoints_own_sentences_when_the_lists_grow(tiny_ckpt, tmp_path, monkeypatch):
+    from tenet import evaluate as ev
+    from tenet.suites import get_suite
+
+    suite, cells = get_suite("mt10"), []
+    real_descriptions, real_job = suite.descriptions, ev.run_job
+    monkeypatch.setattr(suite, "descriptions", lambda task, level: [*real_descriptions(task, level), "a new sentence"])
+    monkeypatch.setattr(ev, "run_job", lambda job: cells.append(job) or real_job(job))
+    argv = ["--checkpoint", str(tiny_ckpt), "--split", "val", "--levels", "TRAIN,L0", "--episodes", "1",
+            "--tasks", "reach-v3"]
+    assert run(eval_main, argv) == 0
+    train_cell, l0_cell = cells
+    assert train_cell.texts == real_descriptions("reach-v3", "l0")
+    assert l0_cell.texts[-1] == "a new sentence"
+
+
 def test_free_form_instruction_on_the_val_split(tiny_ckpt, tmp_path, monkeypatch):
     built = _spy_on_envs(monkeypatch)
     out = tmp_path / "one-val.json"
@@ -311,3 +327,67 @@ def test_quick_eval_watches_val_goals_with_training_sentences(monkeypatch, tmp_p
     assert train.quick_eval_split(suite) == (split, level)
     rate = train.quick_eval(ckpt.model, suite, _UnitEncoder(), ckpt.obs_mean, ckpt.obs_std, 2, 0, [task])
     assert rate == 1.0 and seen == [(task, split, 2)]
+
+
+def test_a_sentence_set_scores_each_sentence_as_its_own_instruction(tiny_ckpt, tmp_path, capsys):
+    """`--sentences`: a cell per sentence, with the numbers `--instruction` gives that sentence; a
+    task's score is the mean of its sentences', the set's the mean over sentences."""
+    own = {"drawer-close-v3": ["please close that drawer", "shut the drawer"], "reach-v3": ["touch the goal"]}
+    path = tmp_path / "mine.json"
+    path.write_text(json.dumps(own))
+    out = tmp_path / "set.json"
+    assert run(eval_main, ["--checkpoint", str(tiny_ckpt), "--sentences", str(path), "--episodes", "2",
+                           "--json", str(out)]) == 0
+    table = capsys.readouterr().out
+    result = json.loads(out.read_text())
+    rows = result["sentences"]
+    assert [(r["task"], r["sentence"]) for r in rows] == [(t, s) for t, texts in own.items() for s in texts]
+    assert all(r["nearest_task"] in ("drawer-close-v3", "reach-v3") and 0 < r["nearest_cosine"] <= 1 for r in rows)
+    for r in rows:
+        one = tmp_path / "one.json"
+        assert run(eval_main, ["--checkpoint", str(tiny_ckpt), "--instruction", r["sentence"], "--task", r["task"],
+                               "--episodes", "2", "--json", str(one)]) == 0
+        assert json.loads(one.read_text())["mean_success"] == r["score"]
+        one.unlink()
+    scores = [r["score"] for r in rows]
+    assert result["per_task"]["drawer-close-v3"] == pytest.approx(np.mean(scores[:2]))
+    assert result["mean_success"] == pytest.approx(np.mean(scores))
+    assert result["settings"]["sentences"] == str(path) and "shut the drawer" in table
+
+
+@pytest.mark.parametrize(
+    "content,message",
+    [
+        ('{"drawer-close-v3": []}', "needs a non-empty list"),
+        ('{"drawer-close-v3": ["ok", 3]}', "needs a non-empty list"),
+        ('{"drawer-close-v3": ["   "]}', "empty"),
+        ('{"fly-v3": ["fly"]}', "unknown task"),
+        ('["close the drawer"]', "must map task names"),
+        ('{"suite": "mt50", "tasks": {"reach-v3": ["reach"]}}', "suite 'mt50'"),
+        ('{"reach-v3": ["reach"', "not UTF-8 JSON"),
+        (b"\xff\xfe{}", "not UTF-8 JSON"),
+    ],
+)
+def test_a_bad_sentence_set_is_one_line_and_exit_2(tiny_ckpt, tmp_path, capsys, content, message):
+    path = tmp_path / "bad.json"
+    path.write_bytes(content if isinstance(content, bytes) else content.encode())
+    out = tmp_path / "never.json"
+    assert run(eval_main, ["--checkpoint", str(tiny_ckpt), "--sentences", str(path), "--json", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0] and not out.exists()
+
+
+def test_sentence_set_paths_and_combinations_are_checked(tiny_ckpt, tmp_path, capsys, monkeypatch):
+    from tenet import sentence_sets
+
+    big = tmp_path / "big.json"
+    big.write_text('{"reach-v3": ["reach"]}')
+    monkeypatch.setattr(sentence_sets, "MAX_BYTES", 8)
+    cases = [(["--sentences", str(tmp_path)], "not a regular file"),
+             (["--sentences", str(tmp_path / "none.json")], "no file"),
+             (["--sentences", str(big)], "more than a sentence set's 8"),
+             (["--sentences", "mt50-everyday-v", "--levels", "L1"], "not with --instruction, --tasks or --levels")]
+    for argv, message in cases:
+        assert run(eval_main, ["--checkpoint", str(tiny_ckpt), *argv]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], (argv, err)
