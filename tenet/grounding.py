@@ -205,34 +205,10 @@ class TrajectoryEncoder(nn.Module):
         # An all-padding row would softmax over nothing (NaN); let it attend to its own (zeroed)
         # tokens instead. Its pooled value is still zero, since the pooling weights stay False.
         attend = token_mask | empty.unsqueeze(1)
-        hidden = encoder_layers(self.transformer, tokens, ~attend)
+        hidden = self.transformer(tokens, src_key_padding_mask=~attend)
         weight = token_mask.unsqueeze(-1).to(hidden.dtype)
         pooled = (hidden * weight).sum(1) / weight.sum(1).clamp(min=1.0)
         return self.out(pooled)
-
-
-def encoder_layers(transformer: nn.TransformerEncoder, tokens: Tensor, ignore: Tensor) -> Tensor:
-    """`transformer(tokens, src_key_padding_mask=ignore)` for its pre-norm GELU layers, written out.
-
-    The same parameters and the same arithmetic as the module's own forward (a test holds them
-    equal), with the attention as two small matrix products: for windows of ~10 tokens the fused
-    CPU attention kernel and its backward cost more than the products themselves, and grounding's
-    added time per step is what this encoder costs. tokens (B, W, D); ignore (B, W), True = a key
-    no query may attend to (each row keeps at least one False)."""
-    batch, steps, width = tokens.shape
-    key_bias = torch.zeros(batch, 1, 1, steps, dtype=tokens.dtype, device=tokens.device)
-    key_bias = key_bias.masked_fill(ignore[:, None, None, :], float("-inf"))
-    x = tokens
-    for layer in transformer.layers:
-        attention = layer.self_attn
-        heads = attention.num_heads
-        qkv = F.linear(layer.norm1(x), attention.in_proj_weight, attention.in_proj_bias)
-        q, k, v = qkv.view(batch, steps, 3, heads, width // heads).permute(2, 0, 3, 1, 4)  # (B, H, W, d) each
-        scores = q @ k.transpose(-1, -2) * (1.0 / math.sqrt(width // heads)) + key_bias
-        mixed = (scores.softmax(-1) @ v).transpose(1, 2).reshape(batch, steps, width)
-        x = x + attention.out_proj(mixed)
-        x = x + layer.linear2(F.gelu(layer.linear1(layer.norm2(x))))
-    return transformer.norm(x)
 
 
 class GroundingHead(nn.Module):
@@ -251,12 +227,6 @@ class GroundingHead(nn.Module):
     def encode(self, windows: Windows) -> Tensor:
         """z_xi of a batch from `sample_windows`."""
         return self.encoder(windows.states, windows.actions, windows.timesteps, windows.mask)
-
-    def optimizer(self, lr: float, weight_decay: float) -> torch.optim.AdamW:
-        """AdamW for the encoder alone, fused: its ~40 small tensors would otherwise cost a loop of
-        element-wise kernels each step. The hypernetwork keeps its own optimizer, so a grounded run
-        updates the policy's generator exactly as before."""
-        return torch.optim.AdamW(self.parameters(), lr=lr, weight_decay=weight_decay, fused=True)
 
 
 # ---- losses -------------------------------------------------------------------------------------

@@ -331,14 +331,14 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
         episodes_index = EpisodeIndex.build(demos, tasks)
         trajectory_head = GroundingHead(spec.obs_dim, spec.act_dim, args.cond_dim, grounding).to(device)
         ground_rng = np.random.default_rng([args.seed, 1])  # its own stream: BC draws as without grounding
+        params += list(trajectory_head.parameters())
         print(f"{PROG}: grounding {grounding.grounding} (weight {grounding.ground_weight:g}, temperature "
               f"{grounding.temperature:g}): trajectory encoder {sum(p.numel() for p in trajectory_head.parameters())} "
               f"parameters, {grounding.ground_windows} windows of {grounding.ground_window} steps per task",
               flush=True)
-    # foreach: one kernel per step for all tensors instead of a loop over them; the same arithmetic
-    # per element, so the same bits as the loop
+    # foreach: one kernel per step for all tensors instead of a loop over them (the trajectory encoder
+    # adds dozens of small ones); the same arithmetic per element, so the same bits as the loop
     optim = torch.optim.AdamW(params, lr=args.lr, weight_decay=args.weight_decay, foreach=True)
-    optimizers = [optim] + ([trajectory_head.optimizer(args.lr, args.weight_decay)] if grounded else [])
     print(
         f"{PROG}: suite {suite.name}, {len(tasks)} tasks, {len(demos.obs)} demo states, "
         f"{len(train_texts)} training descriptions, encoder {encoder.id} ({encoder.dim}-d)"
@@ -368,7 +368,7 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
     running = None
     ground_running: dict[str, float] = {}
     for step in bar:
-        for group in (group for o in optimizers for group in o.param_groups):
+        for group in optim.param_groups:
             group["lr"] = lr_at(step, args.steps, args.lr)
         chosen = rng.choice(len(tasks), size=tasks_per_step, replace=False)
         text_rows = np.array([rng.choice(texts_of_task[k]) for k in chosen])
@@ -408,8 +408,7 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
             loss = loss + ground
             for key, value in ground_logs.items():
                 ground_running[key] = value if key not in ground_running else 0.98 * ground_running[key] + 0.02 * value
-        for o in optimizers:
-            o.zero_grad(set_to_none=True)
+        optim.zero_grad(set_to_none=True)
         if ddp is None:
             loss.backward()
         else:  # d loss / d theta of every task, gathered; then the hypernetwork's backward as in one process
@@ -419,8 +418,7 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
                 roots.append(ground)
                 upstream.append(torch.ones_like(ground))
             torch.autograd.backward(roots, upstream)
-        for o in optimizers:
-            o.step()
+        optim.step()
         if ema is not None:
             ema.update(model)
         if ddp is None:

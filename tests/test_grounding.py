@@ -22,7 +22,6 @@ from tenet.grounding import (
     TrajectoryEncoder,
     check_grounding,
     contrastive_grounding,
-    encoder_layers,
     grounding_loss,
     info_nce,
     mse_grounding,
@@ -370,33 +369,3 @@ def test_grounding_cost_recipe_times_every_variant():
     rows = [line for line in done.stdout.splitlines() if line.startswith("| ") and "ms per step" not in line]
     assert [r.split("|")[1].strip() for r in rows] == ["none", "mse", "contrastive"]
     assert all(float(r.split("|")[3]) > 0 for r in rows)
-
-
-@pytest.mark.parametrize("train", [True, False])
-def test_written_out_layers_equal_the_torch_module(train):
-    """encoder_layers is nn.TransformerEncoder's forward on the same parameters, padding included."""
-    enc = _encoder().train(train)
-    tokens = torch.randn(4, 6, 32, requires_grad=True)
-    ignore = torch.zeros(4, 6, dtype=torch.bool)
-    ignore[1, 3:] = True
-    ignore[3, 1:] = True
-    with torch.set_grad_enabled(train):
-        ref = enc.transformer(tokens, src_key_padding_mask=ignore)
-        ours = encoder_layers(enc.transformer, tokens, ignore)
-    assert torch.allclose(ours, ref, atol=1e-5, rtol=0)
-    if train:
-        grad_ref, = torch.autograd.grad(ref.pow(2).sum(), tokens)
-        grad_ours, = torch.autograd.grad(ours.pow(2).sum(), tokens)
-        assert torch.allclose(grad_ours, grad_ref, atol=1e-4, rtol=0)
-
-
-def test_encoder_optimizer_is_separate_and_moves_every_tensor():
-    head = GroundingHead(5, 2, 8, GroundingOptions(grounding="mse", ground_width=32, ground_layers=1))
-    optim = head.optimizer(lr=1e-2, weight_decay=0.0)
-    before = [p.detach().clone() for p in head.parameters()]
-    states, actions, steps, mask = _batch()
-    head(states, actions, steps, mask).pow(2).sum().backward()
-    optim.step()
-    assert {id(p) for g in optim.param_groups for p in g["params"]} == {id(p) for p in head.parameters()}
-    moved = [not torch.equal(a, p) for a, p in zip(before, head.parameters()) if p.grad is not None]
-    assert moved and all(moved)

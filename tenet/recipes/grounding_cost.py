@@ -41,14 +41,15 @@ def _step_fn(suite, args, variant: str, windows: int):
     emb = torch.randn(n_tasks, 384)
     q = torch.randn(n_tasks, args.quantity_dim)
     options = GroundingOptions(grounding=variant, ground_windows=windows)
+    params = list(model.parameters())
     head = index = None
-    optimizers = [torch.optim.AdamW(model.parameters(), lr=1e-4, foreach=True)]  # as tenet.train.fit
     if variant != "none":
         head = GroundingHead(suite.obs_dim, suite.act_dim, args.cond_dim, options)
-        optimizers.append(head.optimizer(1e-4, 0.0))
+        params += list(head.parameters())
         index = EpisodeIndex.from_arrays(np.repeat(np.arange(n_tasks), episodes * length),
                                          np.tile(np.repeat(np.arange(episodes), length), n_tasks),
                                          list(range(n_tasks)), [str(k) for k in range(n_tasks)])
+    optim = torch.optim.AdamW(params, lr=1e-4, foreach=True)  # as tenet.train.fit
 
     def step() -> None:
         chosen = rng.choice(n_tasks, size=args.tasks_per_step, replace=False)
@@ -65,11 +66,9 @@ def _step_fn(suite, args, variant: str, windows: int):
                 if variant == "contrastive" else None
             ground, _ = grounding_loss(options, c, head.encode(w), w.owner, c_pos)
             loss = loss + ground
-        for optim in optimizers:
-            optim.zero_grad(set_to_none=True)
+        optim.zero_grad(set_to_none=True)
         loss.backward()
-        for optim in optimizers:
-            optim.step()
+        optim.step()
 
     return step
 
