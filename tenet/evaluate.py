@@ -61,8 +61,9 @@ LEVELS = {"L0": "l0_test", "L1": "l1", "L2": "l2", "TRAIN": "l0"}
 SENTENCES = "SENTENCES"
 """The level of a `--sentences` set: a cell per sentence, a task's score the mean of its sentences'."""
 """Evaluation level -> suite description level; TRAIN: the sentences the checkpoint was trained on."""
-SPLITS = ("test", "val")
-"""Evaluation splits (train is what a checkpoint was fitted on); "val" where the suite defines it."""
+SPLITS = ("test", "val", "val-wide")
+"""Evaluation splits (train is what a checkpoint was fitted on); "val" / "val-wide" where the suite
+defines them."""
 OOD_VELOCITY = 3.5  # the paper figure's out-of-distribution instruction (training targets <= 3.0)
 FOLLOWED = ("velocity_abs_error", "heading_abs_error")
 """Per-cell errors of a goal's number (suite `summarize` hooks); levels and results report their means."""
@@ -147,7 +148,8 @@ class EvalArgs:
     episodes: int = option(50, "rollouts per task and level (default: 50)")
     levels: str = option("L0", "description levels, e.g. L0,L1,L2, or TRAIN: the training sentences (default: L0)")
     split: str = option("test", "goal variations: test, or val (mt10/mt50: benchmark seed 2, for choosing a recipe "
-                                "without the test data; default: test)", choices=SPLITS)
+                                "without the test data), or val-wide (seeds 2-4, 150 goals: to judge one task); "
+                                "default: test", choices=SPLITS)
     instruction: str | None = option(None, "evaluate one free-form sentence (needs --task)")
     task: str | None = option(None, "task on which --instruction is evaluated")
     sentences: str | None = option(None, "score every sentence of a set on its own: a JSON file {task: [sentences]}, or "

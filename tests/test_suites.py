@@ -177,6 +177,19 @@ def test_val_variations_are_benchmark_seed_2_and_neither_train_nor_test():
     env.close()
 
 
+def test_val_wide_is_val_then_seeds_3_and_4_and_never_train_or_test():
+    s = get_suite("mt50")
+    task = "push-back-v3"
+    assert s.n_variations(task, "val-wide") == 150
+    wide = np.stack([s.rand_vec(task, "val-wide", v) for v in range(150)])
+    np.testing.assert_array_equal(wide[:50], mw.rand_vecs(task, mw.VAL_SEED))
+    np.testing.assert_array_equal(wide[100:], mw.rand_vecs(task, 4))
+    others = np.concatenate([mw.rand_vecs(task, mw.TRAIN_SEED), mw.rand_vecs(task, mw.TEST_SEED)])
+    assert np.linalg.norm(wide[:, None, :] - others[None, :, :], axis=-1).min() > 1e-6
+    with pytest.raises(TenetError, match="out of range"):
+        s.make_env(task, "val-wide", 150)
+
+
 @pytest.mark.parametrize("name", ["ml1-pick-place", "ml1-pick-place:20", "cheetah-vel", "cheetah-dir", "ant-dir"])
 def test_suites_without_a_val_split_refuse_it(name):
     s = get_suite(name)

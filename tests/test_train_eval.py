@@ -160,7 +160,7 @@ def test_a_library_call_with_split_train_is_refused(tiny_ckpt):
     from tenet.errors import TenetError
     from tenet.evaluate import EvalArgs, evaluate
 
-    with pytest.raises(TenetError, match="^unknown evaluation split 'train' \\(choose from test, val\\)$"):
+    with pytest.raises(TenetError, match="^unknown evaluation split 'train' \\(choose from test, val, val-wide\\)$"):
         evaluate(EvalArgs(checkpoint=str(tiny_ckpt), split="train"))
 
 

@@ -19,10 +19,10 @@ LEVELS = ("l0", "l0_test", "l1", "l2")
 """Description levels: l0 = canonical training sentences, l0_test = held-out canonical phrasings,
 l1 / l2 = increasingly free paraphrases (evaluation only)."""
 
-SPLITS = ("train", "test", "val")
+SPLITS = ("train", "test", "val", "val-wide")
 """Every split a suite may define: "train" (the demonstrations), "test" (what results report) and
-"val" (unseen goal variations for choosing a recipe without the test data; only suites that list it
-in `Suite.splits`)."""
+"val" (unseen goal variations for choosing a recipe without the test data) and "val-wide" (val's
+and more, enough to judge one task); the last two only in suites that list them in `Suite.splits`."""
 
 
 @lru_cache(maxsize=None)

@@ -21,7 +21,8 @@ seeded global RNG (`metaworld._make_tasks`).  Building `MT50(seed)` does that fo
 (~1 minute), so we call `MT1(env_name, seed)` per task, lazily, and cache the rand_vecs in memory
 and under `cache_dir()/metaworld/` (a few KB per task).  Split "train" = the 50 variations of
 benchmark seed TRAIN_SEED, split "test" = those of TEST_SEED, and for MT10/MT50 split "val" = those
-of VAL_SEED: goals neither training nor the reported test numbers use, on which recipes are chosen.
+of VAL_SEED: goals neither training nor the reported test numbers use, on which recipes are chosen;
+"val-wide" adds those of two more seeds (VAL_WIDE_SEEDS), for decisions about one task.
 ML1 Pick-Place has no "val" (its split seed draws puck positions, below).
 
 ML1 Pick-Place.  Task k ("pick-place-goal-kk") is goal k of `ML1("pick-place-v3", seed=0)`'s train
@@ -85,6 +86,9 @@ ACT_TABLE = {
 TRAIN_SEED = 0
 TEST_SEED = 1
 VAL_SEED = 2  # MT10/MT50 only (MTSuite.splits)
+VAL_WIDE_SEEDS = (2, 3, 4)
+"""split "val-wide": the goals of these benchmark seeds, val's 50 first; enough episodes to judge one
+task (a rate near 0.9 over 50 episodes has a standard error of 0.04)."""
 N_VARIATIONS = 50  # Meta-World's _N_GOALS
 MAX_STEPS = 500  # Meta-World's max_path_length; its step() raises beyond it
 OBS_DIM = 39
@@ -244,7 +248,7 @@ class MetaWorldSuite(Suite):
     def n_variations(self, task: str, split: str) -> int:
         self.check_task(task)
         self.check_split(split)
-        return N_VARIATIONS
+        return N_VARIATIONS * (len(VAL_WIDE_SEEDS) if split == "val-wide" else 1)
 
     def make_env(self, task: str, split: str, variation: int) -> MetaWorldTaskEnv:
         self.check_task(task)
@@ -262,7 +266,7 @@ class MTSuite(MetaWorldSuite):
     # v3 (Dec 2026): door-open/door-close observations stored as observed (their scripts used to
     # edit the stored array in place); ML1 (pick-place) was never affected
     dataset_version = 3
-    splits = ("train", "test", "val")
+    splits = ("train", "test", "val", "val-wide")
 
     def __init__(self, name: str, env_names: list[str]):
         self.name = name
@@ -276,6 +280,9 @@ class MTSuite(MetaWorldSuite):
 
     def rand_vec(self, task: str, split: str, variation: int) -> np.ndarray:
         self.check_split(split)
+        if split == "val-wide":
+            seed, variation = VAL_WIDE_SEEDS[int(variation) // N_VARIATIONS], int(variation) % N_VARIATIONS
+            return rand_vecs(self.env_name(task), seed)[variation]
         return rand_vecs(self.env_name(task), _SPLIT_SEED[split])[int(variation)]
 
     def descriptions(self, task: str, level: str) -> list[str]:
