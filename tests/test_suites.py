@@ -261,7 +261,7 @@ def _expert_success(env, act, seed: int) -> int | None:
     # expert pulls the handle onto the target's x-y line
     ("mt50", "stick-pull-v3", 1, "StickPullExpert"),
 ])
-def test_repaired_expert_succeeds_where_the_script_fails(suite, task, variation, repaired):
+def test_repaired_expert_succeeds_on_a_test_goal_where_the_script_fails(suite, task, variation, repaired):
     from tenet.experts import metaworld
 
     s = get_suite(suite)
@@ -284,6 +284,9 @@ def test_repaired_expert_succeeds_where_the_script_fails(suite, task, variation,
     ("basketball-v3", "train", 8, "BasketballExpert"),
     # soccer: the script's one-axis pushes knock the ball to the table's edge
     ("soccer-v3", "train", 36, "SoccerExpert"),
+    # push-back: the script's fast drag leaves the cube behind, its own test lets go, and the hand
+    # hovers over the pressed cube to the end
+    ("push-back-v3", "train", 6, "PushBackExpert"),
 ])
 def test_repaired_expert_succeeds_where_the_script_fails(task, split, variation, repaired):
     """Train variations (where lost demonstrations come from), never the test split."""
@@ -299,6 +302,26 @@ def test_repaired_expert_succeeds_where_the_script_fails(task, split, variation,
         assert _expert_success(env, lambda o: expert.act(o, env), seed=variation) is not None
     finally:
         env.close()
+
+
+def test_push_back_expert_starts_each_episode_without_the_cube_and_drags_it_in_time():
+    """One expert serves a task's episodes in turn (collection): its hold on the cube must not
+    leak into the next episode; and on a goal where the script stalls for 300 steps it is done
+    within 150."""
+    from tenet.experts import metaworld
+
+    s = get_suite("mt50")
+    expert = make_expert(s, "push-back-v3")
+    script = metaworld.MetaWorldExpert("push-back-v3")
+    env = s.make_env("push-back-v3", "train", 2)
+    try:
+        first = _expert_success(env, lambda o: expert.act(o, env), seed=2)
+        assert expert.holding  # it ended the episode holding the cube
+        again = _expert_success(env, lambda o: expert.act(o, env), seed=2)
+        stalled = _expert_success(env, lambda o: script.act(o, env), seed=2)
+    finally:
+        env.close()
+    assert first == again and first is not None and first < 150 and stalled > 250
 
 
 def test_every_other_task_keeps_its_script():

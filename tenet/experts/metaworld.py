@@ -240,9 +240,50 @@ class SoccerExpert(MetaWorldExpert):
         return action
 
 
+class PushBackExpert(MetaWorldExpert):
+    """Meta-World's push-back-v3 script, dragging the cube to the goal slowly enough to keep it.
+
+    The script drags the grasped cube at gain 10; on goals off to the side the hand outruns the
+    cube, and once the two are 4 cm apart in x-y the script's own test counts the cube as lost: it
+    opens the fingers, lifts and comes back down onto the (now pressed) cube, hovering at z 0.083
+    and creeping for hundreds of steps (38 % of the 50 train episodes; every failure of the clone
+    on the test goals lies on such an episode). Here, from the script's own grasp test on, the
+    hand holds the cube (effort 0.9) and drags it at TRANSPORT_GAIN, letting go only if the cube is
+    more than RELEASE away in x-y (measured: docs/notes/2026-12-metaworld-experts.md, v6).
+
+    The one piece of state, whether the cube is held, starts False at each episode's first step
+    (Meta-World's step counter at 0), so one expert serves a task's episodes in turn.
+    """
+
+    TRANSPORT_GAIN = 3.0
+    RELEASE = 0.06
+    EFFORT = 0.9  # the script's
+
+    def __init__(self, env_name: str, goal_hidden: bool = False):
+        super().__init__(env_name, goal_hidden)
+        self.holding = False
+
+    def act_raw(self, obs: np.ndarray, env: Any) -> np.ndarray:
+        full = self.full_obs(obs, env)
+        hand, cube, goal = full[:3], full[4:7], full[GOAL]
+        apart = float(np.linalg.norm(hand[:2] - cube[:2]))
+        if env.unwrapped.curr_path_length == 0:
+            self.holding = False
+        if self.holding and apart > self.RELEASE:
+            self.holding = False
+        if not self.holding and apart <= 0.04 and abs(hand[2] - cube[2]) <= 0.055:  # the script's test
+            self.holding = True
+        if not self.holding:
+            return super().act_raw(obs, env)
+        action = np.zeros(4)
+        action[:3] = move(hand, to_xyz=np.array([goal[0], goal[1], hand[2]]), p=self.TRANSPORT_GAIN)
+        action[3] = self.EFFORT
+        return action
+
+
 REPAIRED = {"peg-insert-side-v3": PegInsertSideExpert, "reach-v3": ReachExpert,
             "stick-pull-v3": StickPullExpert, "sweep-into-v3": SweepIntoExpert,
-            "basketball-v3": BasketballExpert, "soccer-v3": SoccerExpert}
+            "basketball-v3": BasketballExpert, "soccer-v3": SoccerExpert, "push-back-v3": PushBackExpert}
 
 
 def scripted_expert(env_name: str, goal_hidden: bool = False) -> MetaWorldExpert:
