@@ -49,8 +49,8 @@ from tenet.paths import cache_dir, check_output_path, write_atomic
 from tenet.policy import TorchPolicy
 from tenet.quantities import describe, reading_notes
 from tenet.recipes.plot import check_plot_path
-from tenet.sentence_sets import load_sentence_set
 from tenet.runtime import limit_threads
+from tenet.sentence_sets import load_sentence_set
 from tenet.suites import Suite, get_suite
 from tenet.suites.metrics import VELOCITY_WINDOW, achieved_velocity, walked_heading
 from tenet.text import check_instruction, load_encoder
@@ -58,9 +58,9 @@ from tenet.workers import die_with_parent
 
 PROG = "tenet-eval"
 LEVELS = {"L0": "l0_test", "L1": "l1", "L2": "l2", "TRAIN": "l0"}
+"""Evaluation level -> suite description level; TRAIN: the sentences the checkpoint was trained on."""
 SENTENCES = "SENTENCES"
 """The level of a `--sentences` set: a cell per sentence, a task's score the mean of its sentences'."""
-"""Evaluation level -> suite description level; TRAIN: the sentences the checkpoint was trained on."""
 SPLITS = ("test", "val", "val-wide")
 """Evaluation splits (train is what a checkpoint was fitted on); "val" / "val-wide" where the suite
 defines them."""

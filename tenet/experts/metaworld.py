@@ -248,14 +248,14 @@ class PushBackExpert(MetaWorldExpert):
     opens the fingers, lifts and comes back down onto the (now pressed) cube, hovering at z 0.083
     and creeping for hundreds of steps (38 % of the 50 train episodes; every failure of the clone
     on the test goals lies on such an episode). Here, from the script's own grasp test on, the
-    hand holds the cube (effort 0.9) and drags it at TRANSPORT_GAIN, letting go only if the cube is
+    hand holds the cube (effort 0.9) and drags it at GAIN, letting go only if the cube is
     more than RELEASE away in x-y (measured: docs/notes/2026-12-metaworld-experts.md, v6).
 
     The one piece of state, whether the cube is held, starts False at each episode's first step
     (Meta-World's step counter at 0), so one expert serves a task's episodes in turn.
     """
 
-    TRANSPORT_GAIN = 3.0
+    GAIN = 3.0  # the drag's gain (the base class moves the hand to `aim` at GAIN)
     RELEASE = 0.06
     EFFORT = 0.9  # the script's
 
@@ -265,7 +265,7 @@ class PushBackExpert(MetaWorldExpert):
 
     def act_raw(self, obs: np.ndarray, env: Any) -> np.ndarray:
         full = self.full_obs(obs, env)
-        hand, cube, goal = full[:3], full[4:7], full[GOAL]
+        hand, cube = full[:3], full[4:7]
         apart = float(np.linalg.norm(hand[:2] - cube[:2]))
         if env.unwrapped.curr_path_length == 0:
             self.holding = False
@@ -273,12 +273,14 @@ class PushBackExpert(MetaWorldExpert):
             self.holding = False
         if not self.holding and apart <= 0.04 and abs(hand[2] - cube[2]) <= 0.055:  # the script's test
             self.holding = True
-        if not self.holding:
-            return super().act_raw(obs, env)
-        action = np.zeros(4)
-        action[:3] = move(hand, to_xyz=np.array([goal[0], goal[1], hand[2]]), p=self.TRANSPORT_GAIN)
-        action[3] = self.EFFORT
-        return action
+        return super().act_raw(obs, env)
+
+    def aim(self, full: np.ndarray, env: Any) -> np.ndarray | None:
+        """While holding: the goal, at the hand's height (the script's transport target)."""
+        return np.array([full[GOAL][0], full[GOAL][1], full[2]]) if self.holding else None
+
+    def grab(self, full: np.ndarray, env: Any) -> float | None:
+        return self.EFFORT if self.holding else None
 
 
 REPAIRED = {"peg-insert-side-v3": PegInsertSideExpert, "reach-v3": ReachExpert,

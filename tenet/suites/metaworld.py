@@ -101,7 +101,8 @@ ML1_TEST_INDICES = (11, 17, 25, 36, 41)
 ML1_MIN_TASKS = 10  # 10 % held out: at least one test task
 ML1_MAX_TASKS = 10000  # see the module docstring: a cap on the task list, not the goal space
 ML1_GOAL_SEED = 2026  # the stream of sampled goals of ml1-pick-place:N (N != 50)
-_SPLIT_SEED = {"train": TRAIN_SEED, "test": TEST_SEED, "val": VAL_SEED}
+_SPLIT_SEEDS = {"train": (TRAIN_SEED,), "test": (TEST_SEED,), "val": (VAL_SEED,), "val-wide": VAL_WIDE_SEEDS}
+"""The benchmark seeds whose goals make up each split, N_VARIATIONS per seed, in this order."""
 
 
 def _mw_version() -> str:
@@ -248,7 +249,7 @@ class MetaWorldSuite(Suite):
     def n_variations(self, task: str, split: str) -> int:
         self.check_task(task)
         self.check_split(split)
-        return N_VARIATIONS * (len(VAL_WIDE_SEEDS) if split == "val-wide" else 1)
+        return N_VARIATIONS * len(_SPLIT_SEEDS[split])
 
     def make_env(self, task: str, split: str, variation: int) -> MetaWorldTaskEnv:
         self.check_task(task)
@@ -280,10 +281,8 @@ class MTSuite(MetaWorldSuite):
 
     def rand_vec(self, task: str, split: str, variation: int) -> np.ndarray:
         self.check_split(split)
-        if split == "val-wide":
-            seed, variation = VAL_WIDE_SEEDS[int(variation) // N_VARIATIONS], int(variation) % N_VARIATIONS
-            return rand_vecs(self.env_name(task), seed)[variation]
-        return rand_vecs(self.env_name(task), _SPLIT_SEED[split])[int(variation)]
+        seed, variation = divmod(int(variation), N_VARIATIONS)
+        return rand_vecs(self.env_name(task), _SPLIT_SEEDS[split][seed])[variation]
 
     def descriptions(self, task: str, level: str) -> list[str]:
         self.check_task(task)
@@ -398,7 +397,8 @@ class ML1PickPlaceSuite(MetaWorldSuite):
         k = self.task_index(task)
         goal = self.goal(task)
         low, high = self._object_range()
-        rng = np.random.default_rng([_SPLIT_SEED[split], k, int(variation)])
+        (seed,) = _SPLIT_SEEDS[split]  # ML1 has no multi-seed split
+        rng = np.random.default_rng([seed, k, int(variation)])
         while True:
             obj = rng.uniform(low, high)
             if np.linalg.norm(obj[:2] - goal[:2]) >= 0.15:
