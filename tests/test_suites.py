@@ -287,6 +287,9 @@ def test_repaired_expert_succeeds_on_a_test_goal_where_the_script_fails(suite, t
     # push-back: the script's fast drag leaves the cube behind, its own test lets go, and the hand
     # hovers over the pressed cube to the end
     ("push-back-v3", "train", 6, "PushBackExpert"),
+    # disassemble: the script's half-closed fingers take the handle off-centre, the wrench slips
+    # out on the way up and falls off its peg
+    ("disassemble-v3", "train", 24, "DisassembleExpert"),
 ])
 def test_repaired_expert_succeeds_where_the_script_fails(task, split, variation, repaired):
     """Train variations (where lost demonstrations come from), never the test split."""
@@ -324,12 +327,33 @@ def test_push_back_expert_starts_each_episode_without_the_cube_and_drags_it_in_t
     assert first == again and first is not None and first < 150 and stalled > 250
 
 
+def test_disassemble_expert_starts_each_episode_open_and_lifts_only_after_closing():
+    """Its grasp counter must not leak into the next episode, and on a goal where the script
+    dithers for 180 steps it is done within 100."""
+    from tenet.experts import metaworld
+
+    s = get_suite("mt50")
+    expert = make_expert(s, "disassemble-v3")
+    script = metaworld.MetaWorldExpert("disassemble-v3")
+    env = s.make_env("disassemble-v3", "train", 23)
+    try:
+        first = _expert_success(env, lambda o: expert.act(o, env), seed=23)
+        assert expert.grasp_steps > expert.CLOSE_STEPS  # it ended the episode lifting
+        again = _expert_success(env, lambda o: expert.act(o, env), seed=23)
+        slow = _expert_success(env, lambda o: script.act(o, env), seed=23)
+        obs, _ = env.reset(seed=23)
+        assert expert.act(obs, env)[3] == -1.0  # fingers open at the start
+    finally:
+        env.close()
+    assert first == again and first is not None and first < 100 and slow > 180
+
+
 def test_every_other_task_keeps_its_script():
     from tenet.experts.metaworld import MetaWorldExpert
 
     assert type(make_expert(get_suite("mt10"), "push-v3")) is MetaWorldExpert
     # diagnosed in Dec 2026 but left to their scripts: no clear mechanical fix
-    for task in ("box-close-v3", "disassemble-v3"):
+    for task in ("box-close-v3",):
         assert type(make_expert(get_suite("mt50"), task)) is MetaWorldExpert
 
 

@@ -7,7 +7,9 @@ goal (`env.unwrapped._target_pos`); the stored observation stays goal-free.
 Three scripted policies are repaired, each at a knife-edge success threshold that its clones
 miss: peg-insert-side-v3 (`PegInsertSideExpert`), reach-v3 (`ReachExpert`) and stick-pull-v3
 (`StickPullExpert`); two more close their gripper too early and press the object into the table:
-sweep-into-v3 (`SweepIntoExpert`) and basketball-v3 (`BasketballExpert`).
+sweep-into-v3 (`SweepIntoExpert`) and basketball-v3 (`BasketballExpert`); and three copy a failure
+their clones then copy too: soccer-v3's one-axis pushes (`SoccerExpert`), push-back-v3's stall
+over a dropped cube (`PushBackExpert`), disassemble-v3's off-centre grasp (`DisassembleExpert`).
 """
 
 from __future__ import annotations
@@ -283,9 +285,64 @@ class PushBackExpert(MetaWorldExpert):
         return self.EFFORT if self.holding else None
 
 
+class DisassembleExpert(MetaWorldExpert):
+    """Meta-World's disassemble-v3 script with open fingers on the way down and a grasp that
+    closes before it lifts.
+
+    The script starts closing (effort 0.8) 7 cm above its grasp point (the handle's site, 2 cm
+    in -x, 1 cm up) and re-takes its "down yet?" test every step, so the half-closed fingers take
+    the handle off-centre while the hand still chases it, the wrench turns in the grasp and slips
+    out on the way up, or the hand dithers between descending and lifting (a third of its
+    episodes take 140-485 steps against a median of 120; the clone fails on all of those and on
+    every script failure). Here the fingers stay open (-1) until the hand is within the script's
+    tolerances of the grasp point (2 cm x-y, 3 cm height); it then closes in place for CLOSE_STEPS
+    steps and lifts straight up, closed, without re-taking the test; should the wrench stay more
+    than 6 cm below the lifting hand, it opens and goes again (measured:
+    docs/notes/2026-12-metaworld-experts.md, v7).
+
+    The one piece of state, the steps since the grasp began, starts at 0 at each episode's first
+    step (Meta-World's step counter at 0), so one expert serves a task's episodes in turn.
+    """
+
+    GRASP_OFFSET = np.array([-0.02, 0.0, 0.01])  # the script's grasp point, from the handle's site
+    XY_TOL = 0.02  # the script's
+    Z_TOL = 0.03  # the script's
+    CLOSE_STEPS = 8
+    LOST = 0.06  # the wrench this far below the lifting hand is not in the grasp
+    EFFORT = 0.8  # the script's
+    GAIN = 10.0  # the script's
+
+    def __init__(self, env_name: str, goal_hidden: bool = False):
+        super().__init__(env_name, goal_hidden)
+        self.grasp_steps = 0
+
+    def act_raw(self, obs: np.ndarray, env: Any) -> np.ndarray:
+        full = self.full_obs(obs, env)
+        hand, wrench = full[:3], full[4:7]
+        grasp = wrench + self.GRASP_OFFSET
+        if env.unwrapped.curr_path_length == 0:
+            self.grasp_steps = 0
+        if self.grasp_steps == 0 and np.linalg.norm(hand[:2] - grasp[:2]) > self.XY_TOL:
+            target, effort = grasp + np.array([0.0, 0.0, 0.1]), -1.0  # over the grasp point
+        elif self.grasp_steps == 0 and abs(hand[2] - grasp[2]) > self.Z_TOL:
+            target, effort = grasp, -1.0  # down, open
+        else:
+            self.grasp_steps += 1
+            effort = self.EFFORT
+            lifting = self.grasp_steps > self.CLOSE_STEPS
+            target = hand + np.array([0.0, 0.0, 0.1]) if lifting else hand.copy()
+            if lifting and self.grasp_steps > self.CLOSE_STEPS + 5 and wrench[2] < hand[2] - self.LOST:
+                self.grasp_steps = 0  # the wrench stayed behind: open and go again
+        action = np.zeros(4)
+        action[:3] = move(hand, to_xyz=target, p=self.GAIN)
+        action[3] = effort
+        return action
+
+
 REPAIRED = {"peg-insert-side-v3": PegInsertSideExpert, "reach-v3": ReachExpert,
             "stick-pull-v3": StickPullExpert, "sweep-into-v3": SweepIntoExpert,
-            "basketball-v3": BasketballExpert, "soccer-v3": SoccerExpert, "push-back-v3": PushBackExpert}
+            "basketball-v3": BasketballExpert, "soccer-v3": SoccerExpert, "push-back-v3": PushBackExpert,
+            "disassemble-v3": DisassembleExpert}
 
 
 def scripted_expert(env_name: str, goal_hidden: bool = False) -> MetaWorldExpert:

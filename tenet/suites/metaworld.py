@@ -304,8 +304,9 @@ class MT50Suite(MTSuite):
     # v4 (Dec 2026): repaired sweep-into and basketball experts (gripper closed too early); MT10 has
     # neither task, so it stays v3 (as ML1 stayed v1 at v2). v5: the soccer expert pushes along the
     # ball-goal line (MT10 again unaffected). v6: the push-back expert holds the cube and drags it
-    # slowly enough to keep it (MT10 again unaffected)
-    dataset_version = 6
+    # slowly enough to keep it (MT10 again unaffected). v7: the disassemble expert descends with open
+    # fingers and closes before it lifts
+    dataset_version = 7
 
     def __init__(self):
         super().__init__("mt50", mt_task_names("mt50"))
