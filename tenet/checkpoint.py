@@ -27,8 +27,10 @@ from tenet.pretrained import SHIPPED, default_checkpoint_path
 from tenet.quantities import QuantitySlot, feature_dim, read_slots, sentence_features, spec_from_dict
 
 FORMAT = "tenet-checkpoint"
-FORMAT_VERSION = 2  # the newest this TeNet reads; 2 = a non-dense head form (a dense head is still written as 1,
-# so older TeNets keep reading it and refuse a lowrank / chunked file as "newer" rather than "damaged")
+FORMAT_VERSION = 3  # the newest this TeNet reads and the one it writes: 2 added the non-dense head forms, 3
+# stores the training embeddings in float16 (they only rank sentences by cosine); an older TeNet refuses
+# a newer file as "newer" rather than "damaged"
+EMBEDDINGS_F16_SINCE = 3
 _META_KEY = "tenet_config"
 
 
@@ -121,7 +123,7 @@ def save_checkpoint(
 
     config = {
         "format": FORMAT,
-        "format_version": 1 if model.cfg.head == "dense" else 2,
+        "format_version": FORMAT_VERSION,
         "suite": suite,
         "encoder": encoder,
         "pooling": pooling,
@@ -139,9 +141,23 @@ def save_checkpoint(
             tensors[name] = tensors[name].to(torch.float16)
     tensors["obs_mean"] = torch.as_tensor(np.asarray(obs_mean, dtype=np.float32))
     tensors["obs_std"] = torch.as_tensor(np.asarray(obs_std, dtype=np.float32))
-    tensors["train_embeddings"] = torch.as_tensor(np.asarray(train_embeddings, dtype=np.float32))
+    tensors["train_embeddings"] = torch.as_tensor(np.asarray(train_embeddings, dtype=np.float16))
     with atomic_output(path, "checkpoint") as tmp:
         save_file(tensors, str(tmp), metadata={_META_KEY: json.dumps(config, sort_keys=True)})
+
+
+_WRITTEN_KEYS = ("format", "format_version", "suite", "encoder", "pooling", "policy_spec", "hyper_config",
+                 "train_texts", "train_text_tasks", "command", "metrics")
+
+
+def resave_checkpoint(ckpt: Checkpoint, path: str | Path) -> None:
+    """Write a loaded checkpoint again in this TeNet's format: the same weights, normaliser, texts,
+    command, metrics and recorded settings (train_args, quantities, grounding, ...)."""
+    save_checkpoint(path, ckpt.model, suite=ckpt.suite, encoder=ckpt.encoder, pooling=ckpt.pooling,
+                    obs_mean=ckpt.obs_mean, obs_std=ckpt.obs_std, train_texts=ckpt.train_texts,
+                    train_text_tasks=ckpt.train_text_tasks, train_embeddings=ckpt.train_embeddings,
+                    command=ckpt.config["command"], metrics=ckpt.metrics,
+                    extra={k: v for k, v in ckpt.config.items() if k not in _WRITTEN_KEYS})
 
 
 def load_checkpoint(path: str | Path) -> Checkpoint:
@@ -172,7 +188,7 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         model.load_state_dict(state, strict=True)
         obs_mean = tensors["obs_mean"].numpy()
         obs_std = tensors["obs_std"].numpy()
-        train_embeddings = tensors["train_embeddings"].numpy()
+        train_embeddings = tensors["train_embeddings"].float().numpy()
     except (KeyError, RuntimeError) as exc:
         raise TenetError(f"checkpoint '{path}' is damaged: its tensors do not match its config") from exc
     if obs_mean.shape != (spec.obs_dim,) or obs_std.shape != (spec.obs_dim,) or not np.all(obs_std > 0):
@@ -276,7 +292,8 @@ def check_tensor_header(path: Path, config: dict, spec: PolicySpec, hcfg: HyperC
         for name in _head_tensors(expected):
             expected[name] = (expected[name][0], "F16")
     expected["obs_mean"] = expected["obs_std"] = ((spec.obs_dim,), "F32")
-    expected["train_embeddings"] = ((len(config["train_texts"]), hcfg.embed_dim), "F32")
+    f16 = config["format_version"] >= EMBEDDINGS_F16_SINCE
+    expected["train_embeddings"] = ((len(config["train_texts"]), hcfg.embed_dim), "F16" if f16 else "F32")
     missing = sorted(set(expected) - set(header))
     if missing or set(header) - set(expected):
         what = f"lacks {missing[0]}" if missing else f"has an unknown tensor {sorted(set(header) - set(expected))[0]}"

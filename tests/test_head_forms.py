@@ -15,7 +15,7 @@ import torch
 from safetensors import safe_open
 from safetensors.torch import save_file
 
-from tenet.checkpoint import load_checkpoint, random_checkpoint, save_checkpoint
+from tenet.checkpoint import load_checkpoint, random_checkpoint, resave_checkpoint, save_checkpoint
 from tenet.data.store import Demos
 from tenet.errors import TenetError
 from tenet.hypernet import HEAD_FORMS, HyperConfig, TeNet, base_std
@@ -146,10 +146,11 @@ def test_round_trip_through_safetensors_and_the_export_path(form, head_dtype, tm
     with safe_open(str(path), framework="pt") as f:
         config = json.loads(f.metadata()["tenet_config"])
         dtypes = {k: f.get_slice(k).get_dtype() for k in f.keys()}
-    assert config["hyper_config"] == model.cfg.to_dict() and config["format_version"] == (1 if form == "dense" else 2)
+    assert config["hyper_config"] == model.cfg.to_dict() and config["format_version"] == 3
     head = [k for k in dtypes if k.startswith("model.head.")]
     assert head and all(dtypes[k] == ("F16" if head_dtype == "float16" else "F32") for k in head)
-    assert all(dtypes[k] == "F32" for k in dtypes if k not in head)
+    assert dtypes["train_embeddings"] == "F16"  # they only rank sentences
+    assert all(dtypes[k] == "F32" for k in dtypes if k not in head and k != "train_embeddings")
 
     ckpt = load(path)
     assert ckpt.model.cfg == model.cfg
@@ -233,7 +234,7 @@ def test_config_that_disagrees_with_the_head_is_refused(form, key, value, match,
 
     def edit(cfg):
         cfg["hyper_config"][key] = value
-        cfg["format_version"] = 2
+        cfg["format_version"] = 3
 
     refused(rewrite(good, tmp_path / "bad.safetensors", config=edit), match)
 
@@ -242,8 +243,11 @@ def test_a_new_head_form_needs_format_version_2(tmp_path):
     good = save(make_model("chunked", spec=SMALL), tmp_path / "good.safetensors")
     refused(rewrite(good, tmp_path / "v1.safetensors", config=lambda cfg: cfg.update(format_version=1)),
             "chunked head in a format_version 1")
-    refused(rewrite(good, tmp_path / "v3.safetensors", config=lambda cfg: cfg.update(format_version=3)),
+    refused(rewrite(good, tmp_path / "v4.safetensors", config=lambda cfg: cfg.update(format_version=4)),
             "newer than this TeNet")
+    # version 2 stored the training embeddings in float32: a v2 file holding float16 ones is damaged
+    refused(rewrite(good, tmp_path / "v2.safetensors", config=lambda cfg: cfg.update(format_version=2)),
+            "train_embeddings is F16")
 
 
 def test_random_checkpoint_takes_a_head_form(tmp_path):
@@ -267,7 +271,8 @@ def test_dense_config_reads_as_before_head_forms():
 @pytest.mark.parametrize("name", [n for n in SHIPPED if "expert" not in n])
 def test_shipped_checkpoints_load_as_dense_and_instantiate_as_before(name, tmp_path):
     """Checkpoints from before head forms: dense, and theta = base + H g(z) computed from the raw tensors
-    (not through TeNet) is what instantiate gives; re-saving reproduces their tensors and config."""
+    (not through TeNet) is what instantiate gives; re-saving reproduces their tensors (the training embeddings
+    now in float16) and config."""
     from tenet.quantities import sentence_features
 
     path = default_checkpoint_path(name)
@@ -293,14 +298,17 @@ def test_shipped_checkpoints_load_as_dense_and_instantiate_as_before(name, tmp_p
     assert np.allclose(ours, theta.numpy(), rtol=1e-5, atol=1e-6)  # float32 sums: other order per CPU
 
     again = tmp_path / "again.safetensors"
-    save_checkpoint(again, ckpt.model, suite=ckpt.suite, encoder=ckpt.encoder, pooling=ckpt.pooling,
-                    obs_mean=ckpt.obs_mean, obs_std=ckpt.obs_std, train_texts=ckpt.train_texts,
-                    train_text_tasks=ckpt.train_text_tasks, train_embeddings=ckpt.train_embeddings, command="x")
+    resave_checkpoint(ckpt, again)
     with safe_open(str(again), framework="pt") as f:
         resaved = json.loads(f.metadata()["tenet_config"])
         assert set(f.keys()) == set(original)
-        assert all(torch.equal(f.get_tensor(k), original[k]) for k in original)
-    assert resaved["hyper_config"] == ckpt.model.cfg.to_dict() and resaved["format_version"] == 1
+        assert all(torch.equal(f.get_tensor(k), original[k]) for k in original if k != "train_embeddings")
+        assert torch.equal(f.get_tensor("train_embeddings"), original["train_embeddings"].half())
+    assert resaved["hyper_config"] == ckpt.model.cfg.to_dict() and resaved["format_version"] == 3
+    assert {k: v for k, v in resaved.items() if k not in ("format_version", "hyper_config")} == \
+        {k: v for k, v in stored.items() if k not in ("format_version", "hyper_config")}
+    reloaded = load_checkpoint(again)
+    assert np.abs(reloaded.train_embeddings - ckpt.train_embeddings).max() < 1e-3  # unit vectors in float16
 
 
 # ---- training: EMA and per-task loss normalisation -------------------------------------------------

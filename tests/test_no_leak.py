@@ -41,7 +41,7 @@ def test_no_held_out_sentence_is_a_training_sentence_or_near_one(suite_name):
     assert near <= KNOWN_NEAR.get(suite_name, 0), f"{near} near duplicates (cosine >= {NEAR}), e.g. {pairs}"
 
 
-EVERYDAY_NEAR = {"mt50-everyday-v": 6, "mt50-everyday-blind": 24, "mt50-everyday-blind2": 3}
+EVERYDAY_NEAR = {"mt50-everyday-v": 6, "mt50-everyday-blind": 24, "mt50-everyday-blind2": 3, "mt50-everyday-v2": 17}
 """Training (l0) sentences of MT50 within 0.97 of an everyday set's sentence, counted per set when
 the set was added: the everyday sets were written blind to the training lists, and common phrasings
 ("Shut the door.") came out the same.  New training sentences may not add to the count."""
