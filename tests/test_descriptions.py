@@ -215,5 +215,6 @@ def test_shipped_everyday_sets_name_mt50_tasks_outside_mt10(mt50_names: list[str
         assert data["suite"] == "mt50" and data["about"]
         tasks = data["tasks"]
         assert set(tasks) <= set(mt50_names) - set(MT10_V3), name
-        assert all(len(texts) >= 2 and len(set(texts)) == len(texts) and all(isinstance(s, str) and s.strip() == s and s for s in texts)
+        assert all(len(texts) >= 2 and len(set(texts)) == len(texts)
+                   and all(isinstance(s, str) and s.strip() == s and s for s in texts)
                    for texts in tasks.values()), name

@@ -331,7 +331,7 @@ class DisassembleExpert(MetaWorldExpert):
             effort = self.EFFORT
             lifting = self.grasp_steps > self.CLOSE_STEPS
             target = hand + np.array([0.0, 0.0, 0.1]) if lifting else hand.copy()
-            if lifting and self.grasp_steps > self.CLOSE_STEPS + 5 and wrench[2] < hand[2] - self.LOST:
+            if self.grasp_steps > self.CLOSE_STEPS + 5 and wrench[2] < hand[2] - self.LOST:
                 self.grasp_steps = 0  # the wrench stayed behind: open and go again
         action = np.zeros(4)
         action[:3] = move(hand, to_xyz=target, p=self.GAIN)
