@@ -364,8 +364,10 @@ def test_grounding_cost_recipe_times_every_variant():
     """The recipe behind the cost table in docs/results: one block of one step per variant."""
     done = subprocess.run([sys.executable, "-m", "tenet.recipes.grounding_cost", "--suite", "cheetah-vel",
                            "--quantity-dim", "0", "--tasks-per-step", "2", "--batch-per-task", "8", "--block", "1",
-                           "--rounds", "1"], capture_output=True, text=True, timeout=300)
+                           "--rounds", "1", "--widths", "64", "32"], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
-    rows = [line for line in done.stdout.splitlines() if line.startswith("| ") and "ms per step" not in line]
-    assert [r.split("|")[1].strip() for r in rows] == ["none", "mse", "contrastive"]
-    assert all(float(r.split("|")[3]) > 0 for r in rows)
+    rows = [[cell.strip() for cell in line.split("|")[1:-1]] for line in done.stdout.splitlines()
+            if line.startswith("| ") and "ms per step" not in line]
+    assert [(r[0], r[2]) for r in rows] == [("none", "–"), ("mse", "64"), ("contrastive", "64"), ("mse", "32"),
+                                            ("contrastive", "32")]
+    assert all(float(r[4]) > 0 for r in rows)

@@ -28,8 +28,9 @@ from tenet.suites import get_suite
 PROG = "python -m tenet.recipes.grounding_cost"
 
 
-def _step_fn(suite, args, variant: str, windows: int):
-    """A closure running one training step of `variant` ("none", "mse", "contrastive")."""
+def _step_fn(suite, args, variant: str, windows: int, width: int, layers: int):
+    """A closure running one training step of `variant` ("none", "mse", "contrastive") with an encoder
+    of `width` and `layers` seeing `windows` windows per task."""
     rng = np.random.default_rng(0)
     torch.manual_seed(0)
     n_tasks, episodes, length = 40, 20, suite.max_steps
@@ -40,7 +41,8 @@ def _step_fn(suite, args, variant: str, windows: int):
     rows = np.arange(len(obs)).reshape(n_tasks, -1)
     emb = torch.randn(n_tasks, 384)
     q = torch.randn(n_tasks, args.quantity_dim)
-    options = GroundingOptions(grounding=variant, ground_windows=windows)
+    options = GroundingOptions(grounding=variant, ground_windows=windows or 1, ground_width=width or 64,
+                               ground_layers=layers or 1)
     params = list(model.parameters())
     head = index = None
     if variant != "none":
@@ -81,12 +83,15 @@ def _main(argv: list[str] | None) -> int:
     parser.add_argument("--tasks-per-step", type=int, default=10)
     parser.add_argument("--batch-per-task", type=int, default=256)
     parser.add_argument("--windows", type=int, nargs="+", default=[4], help="trajectory windows per task to time")
+    parser.add_argument("--widths", type=int, nargs="+", default=[64], help="encoder widths to time")
+    parser.add_argument("--layers", type=int, nargs="+", default=[2], help="encoder layer counts to time")
     parser.add_argument("--block", type=int, default=25, help="steps per timed block")
     parser.add_argument("--rounds", type=int, default=8, help="interleaved blocks per variant")
     args = parser.parse_args(argv)
     limit_threads(1)
     suite = get_suite(args.suite)
-    variants = [("none", 0)] + [(v, k) for k in args.windows for v in ("mse", "contrastive")]
+    variants = [("none", 0, 0, 0)] + [(v, k, w, n) for k in args.windows for w in args.widths for n in args.layers
+                                      for v in ("mse", "contrastive")]
     steps = {key: _step_fn(suite, args, *key) for key in variants}
     for fn in steps.values():  # warm-up
         for _ in range(5):
@@ -98,14 +103,14 @@ def _main(argv: list[str] | None) -> int:
             for _ in range(args.block):
                 fn()
             best[key] = min(best[key], (time.perf_counter() - start) / args.block)
-    base = best[("none", 0)]
+    base = best[("none", 0, 0, 0)]
     print(f"{suite.name}: {args.tasks_per_step} tasks x {args.batch_per_task} states per step, cond_dim "
           f"{args.cond_dim}; fastest of {args.rounds} blocks of {args.block} steps, one thread")
-    print("| grounding | windows per task | ms per step | added |")
-    print("|---|---|---|---|")
-    for (variant, k), seconds in best.items():
+    print("| grounding | windows per task | encoder width | layers | ms per step | added |")
+    print("|---|---|---|---|---|---|")
+    for (variant, k, width, layers), seconds in best.items():
         added = "–" if variant == "none" else f"{100 * (seconds / base - 1):+.0f}%"
-        print(f"| {variant} | {k or '–'} | {1000 * seconds:.1f} | {added} |")
+        print(f"| {variant} | {k or '–'} | {width or '–'} | {layers or '–'} | {1000 * seconds:.1f} | {added} |")
     return 0
 
 
