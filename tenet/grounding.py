@@ -14,7 +14,7 @@ L_text-traj + L_text-text (cosine similarity, temperature beta).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -30,6 +30,7 @@ from tenet.errors import TenetError
 GROUNDINGS = ("none", "mse", "contrastive")
 MAX_TIMESTEP = 512  # learned timestep embeddings; later steps share the last one (clamped)
 HEADS = 4
+SMALL_CONDITION = 16  # a g(z) this narrow gets a one-layer trajectory encoder by default
 
 
 # ---- options ------------------------------------------------------------------------------------
@@ -47,7 +48,9 @@ class GroundingOptions:
     ground_window: int = option(10, "consecutive expert steps per trajectory window")
     ground_width: int = option(64, "width of the trajectory encoder's transformer (a multiple of 4 heads); 64 "
                                    "wide and 10-step windows keep grounding's cost per step near half a BC step")
-    ground_layers: int = option(2, "transformer layers of the trajectory encoder")
+    ground_layers: int = option(0, "transformer layers of the trajectory encoder (0: by the width of g(z): 1 where "
+                                   f"--cond-dim <= {SMALL_CONDITION}, where a BC step is cheap and a second layer "
+                                   "would cost more than half of one, else 2)")
     ground_windows: int = option(4, "trajectory windows per task per step")
 
 
@@ -56,9 +59,12 @@ def check_grounding(options: GroundingOptions) -> None:
     if options.grounding not in GROUNDINGS:
         raise TenetError(f"--grounding must be one of {', '.join(GROUNDINGS)} (got {options.grounding!r})")
     for flag, value in (("--ground-window", options.ground_window), ("--ground-width", options.ground_width),
-                        ("--ground-layers", options.ground_layers), ("--ground-windows", options.ground_windows)):
+                        ("--ground-windows", options.ground_windows)):
         if int(value) != value or value <= 0:
             raise TenetError(f"{flag} must be a positive integer (got {value})")
+    if int(options.ground_layers) != options.ground_layers or options.ground_layers < 0:
+        raise TenetError(f"--ground-layers must be a positive integer, or 0 for the default "
+                         f"(got {options.ground_layers})")
     if options.ground_width % HEADS:
         raise TenetError(f"--ground-width must be a multiple of {HEADS} (the encoder's attention heads; "
                          f"got {options.ground_width})")
@@ -66,6 +72,18 @@ def check_grounding(options: GroundingOptions) -> None:
         raise TenetError(f"--ground-weight must be >= 0 (got {options.ground_weight})")
     if not (math.isfinite(options.temperature) and options.temperature > 0):
         raise TenetError(f"--temperature must be a positive number (got {options.temperature})")
+
+
+def encoder_layers(options: GroundingOptions, cond_dim: int) -> int:
+    """The trajectory encoder's depth: `--ground-layers`, or by the width of g(z) where it is 0."""
+    if options.ground_layers:
+        return options.ground_layers
+    return 1 if cond_dim <= SMALL_CONDITION else 2
+
+
+def resolve_grounding(options: GroundingOptions, cond_dim: int) -> GroundingOptions:
+    """The options with the encoder's depth written out, as the checkpoint records them."""
+    return replace(options, ground_layers=encoder_layers(options, cond_dim))
 
 
 # ---- episodes and windows -----------------------------------------------------------------------
@@ -218,7 +236,7 @@ class GroundingHead(nn.Module):
     def __init__(self, obs_dim: int, act_dim: int, cond_dim: int, options: GroundingOptions):
         super().__init__()
         self.encoder = TrajectoryEncoder(obs_dim, act_dim, cond_dim, width=options.ground_width,
-                                         layers=options.ground_layers)
+                                         layers=encoder_layers(options, cond_dim))
 
     def forward(self, states: Tensor, actions: Tensor, timesteps: Tensor, mask: Tensor) -> Tensor:
         """-> z_xi (B, cond_dim), one per window."""

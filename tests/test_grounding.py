@@ -22,9 +22,11 @@ from tenet.grounding import (
     TrajectoryEncoder,
     check_grounding,
     contrastive_grounding,
+    encoder_layers,
     grounding_loss,
     info_nce,
     mse_grounding,
+    resolve_grounding,
     sample_windows,
 )
 
@@ -136,6 +138,16 @@ def _batch(b: int = 3, w: int = 6, seed: int = 0):
     g = torch.Generator().manual_seed(seed)
     return (torch.randn(b, w, 5, generator=g), torch.randn(b, w, 2, generator=g),
             torch.arange(w).repeat(b, 1) + 10, torch.ones(b, w, dtype=torch.bool))
+
+
+def test_encoder_depth_follows_the_condition_unless_given():
+    """--ground-layers 0 (the default) is 1 layer for a g(z) of <= 16 dims, 2 above; a given depth wins."""
+    assert GroundingOptions().ground_layers == 0
+    assert [encoder_layers(GroundingOptions(), c) for c in (8, 16, 17, 64)] == [1, 1, 2, 2]
+    assert encoder_layers(GroundingOptions(ground_layers=3), 16) == 3
+    assert resolve_grounding(GroundingOptions(grounding="mse"), 16) == GroundingOptions(grounding="mse", ground_layers=1)
+    assert len(GroundingHead(5, 2, 16, GroundingOptions()).encoder.transformer.layers) == 1
+    assert len(GroundingHead(5, 2, 64, GroundingOptions()).encoder.transformer.layers) == 2
 
 
 def test_encoder_shapes_and_head():
@@ -273,7 +285,8 @@ def test_options_flags():
     ({"ground_window": 0}, "--ground-window"),
     ({"ground_width": -8}, "--ground-width"),
     ({"ground_width": 30}, "--ground-width"),
-    ({"ground_layers": 0}, "--ground-layers"),
+    ({"ground_layers": -1}, "--ground-layers"),
+    ({"ground_layers": 1.5}, "--ground-layers"),
     ({"ground_windows": 0}, "--ground-windows"),
     ({"ground_weight": -0.1}, "--ground-weight"),
     ({"ground_weight": float("nan")}, "--ground-weight"),
@@ -352,6 +365,7 @@ def test_a_short_grounded_run_lowers_both_losses_and_is_recorded(tmp_path, capsy
     first, last = ckpt.metrics["history"][0], ckpt.metrics["history"][-1]
     assert last["loss/nll"] < first["loss/nll"] and last["ground/contrastive"] < first["ground/contrastive"]
     assert ckpt.config["train_args"]["grounding"] == "contrastive"
+    assert ckpt.config["train_args"]["ground_layers"] == 2  # the default resolved for cond-dim 64, recorded
     assert not any(k.startswith("model.trajectory") for k in ckpt.model.state_dict())  # training only
     capsys.readouterr()
     with pytest.raises(SystemExit):

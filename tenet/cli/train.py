@@ -27,7 +27,7 @@ from tenet import distributed
 
 from tenet.cli import keep_freed_memory, limit_threads, run_main
 from tenet.cli.options import add_options, from_namespace, option
-from tenet.grounding import GroundingOptions, check_grounding
+from tenet.grounding import GroundingOptions, check_grounding, resolve_grounding
 from tenet.paths import check_output_path
 from tenet.recipes.guided import GuidedOptions, check_guided, train_guided
 from tenet.recipes.rotation import RotateOptions, augment_by_rotation
@@ -142,6 +142,7 @@ def _run(config: TrainConfig, guided: GuidedOptions, rotation: RotateOptions, gr
          command: str) -> None:
     keep_freed_memory()  # ~10% less CPU per step: no page faults re-mapping the same activations
     augment = augment_by_rotation if rotation.rotate else None
+    grounding = resolve_grounding(grounding, config.cond_dim)
     recipe_args = {**asdict(grounding), **asdict(rotation)}
     if guided.guided_rounds:
         train_guided(config, guided, command, augment, recipe_args, grounding)
