@@ -49,8 +49,8 @@ class GroundingOptions:
     ground_width: int = option(64, "width of the trajectory encoder's transformer (a multiple of 4 heads); 64 "
                                    "wide and 10-step windows keep grounding's cost per step near half a BC step")
     ground_layers: int = option(0, "transformer layers of the trajectory encoder (0: by the width of g(z): 1 where "
-                                   f"--cond-dim <= {SMALL_CONDITION}, where a BC step is cheap and a second layer "
-                                   "would cost more than half of one, else 2)")
+                                   f"--cond-dim <= {SMALL_CONDITION}, whose BC step is cheap beside a 2-layer "
+                                   "encoder, else 2)")
     ground_windows: int = option(4, "trajectory windows per task per step")
 
 
