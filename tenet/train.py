@@ -42,7 +42,14 @@ from tenet.data.store import Demos
 from tenet.errors import TenetError
 from tenet.evaluate import run_episodes
 from tenet.experts import expert_tag
-from tenet.grounding import EpisodeIndex, GroundingHead, GroundingOptions, grounding_loss, sample_windows
+from tenet.grounding import (
+    EpisodeIndex,
+    GroundingHead,
+    GroundingOptions,
+    encoder_layers,
+    grounding_loss,
+    sample_windows,
+)
 from tenet.hypernet import HEAD_DTYPES, HEAD_FORMS, HyperConfig, TeNet
 from tenet.paths import check_output_path
 from tenet.policy import PolicySpec, TorchPolicy, batched_forward
@@ -333,8 +340,9 @@ def fit(args: TrainConfig, command: str, suite: Suite, tasks: list[str], encoder
         ground_rng = np.random.default_rng([args.seed, 1])  # its own stream: BC draws as without grounding
         params += list(trajectory_head.parameters())
         print(f"{PROG}: grounding {grounding.grounding} (weight {grounding.ground_weight:g}, temperature "
-              f"{grounding.temperature:g}): trajectory encoder of {len(trajectory_head.encoder.transformer.layers)} "
-              f"layer(s), {sum(p.numel() for p in trajectory_head.parameters())} parameters, {grounding.ground_windows} windows of {grounding.ground_window} steps per task",
+              f"{grounding.temperature:g}): trajectory encoder of {encoder_layers(grounding, args.cond_dim)} "
+              f"layer(s), {sum(p.numel() for p in trajectory_head.parameters())} parameters, "
+              f"{grounding.ground_windows} windows of {grounding.ground_window} steps per task",
               flush=True)
     # foreach: one kernel per step for all tensors instead of a loop over them (the trajectory encoder
     # adds dozens of small ones); the same arithmetic per element, so the same bits as the loop

@@ -41,8 +41,7 @@ def _step_fn(suite, args, variant: str, windows: int, width: int, layers: int):
     rows = np.arange(len(obs)).reshape(n_tasks, -1)
     emb = torch.randn(n_tasks, 384)
     q = torch.randn(n_tasks, args.quantity_dim)
-    options = GroundingOptions(grounding=variant, ground_windows=windows or 1, ground_width=width or 64,
-                               ground_layers=layers or 1)
+    options = GroundingOptions(grounding=variant, ground_windows=windows, ground_width=width, ground_layers=layers)
     params = list(model.parameters())
     head = index = None
     if variant != "none":
