@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from tenet.cli.train import main as train_main
+from tenet.data.collect import collect, load_demos
 from tenet.data.naming import dataset_id, shard_dir, suite_slug
 from tenet.errors import TenetError
 from tenet.quantities import read_slots
@@ -73,8 +74,30 @@ def test_the_env_puts_the_goal_where_the_sentence_says():
 def test_dataset_names_distinguish_n():
     names = {dataset_id(get_suite(n), 40) for n in ("ml1-pick-place", "ml1-pick-place:100", "ml1-pick-place:400")}
     assert len(names) == 3 and "tenet/ml1-pick-place-n400-e40-dart0p00-s0-v1" in names
-    assert shard_dir(get_suite("ml1-pick-place:100"), 40).name == "ml1-pick-place-n100-e40-dart0p00-s0-v1"
+    # the shards are shared by every sampled N (test_a_smaller_n_assembles_from_a_larger_ns_shards)
+    assert shard_dir(get_suite("ml1-pick-place:100"), 40).name == "ml1-pick-place-nsampled-e40-dart0p00-s0-v1"
+    assert shard_dir(get_suite("ml1-pick-place:400"), 40) == shard_dir(get_suite("ml1-pick-place:100"), 40)
+    assert shard_dir(get_suite("ml1-pick-place"), 40).name == "ml1-pick-place-e40-dart0p00-s0-v1"  # N = 50: its own
     assert suite_slug("ml1-pick-place:100") == "ml1-pick-place-n100" and suite_slug("mt10") == "mt10"
+
+
+def test_a_smaller_n_assembles_from_a_larger_ns_shards(tmp_path, monkeypatch):
+    """Task k is the same episode under any sampled N: a shard collected for N = 20 is what N = 10
+    collects itself, so the scaling study collects its largest N once."""
+    small, large = get_suite("ml1-pick-place:10"), get_suite("ml1-pick-place:20")
+    task = small.train_tasks[1]
+    assert large.goal(task).tolist() == small.goal(task).tolist()
+    shards = {}
+    for suite, where in ((small, "own"), (large, "shared")):
+        monkeypatch.setenv("TENET_CACHE", str(tmp_path / where))
+        collect(suite, 1, 0.1, 3, tasks=[task], progress=False)
+        shards[where] = (shard_dir(suite, 1, 0.1, 3) / f"{task}.npz").read_bytes()
+    assert shards["shared"] == shards["own"]  # the same bytes: N is not part of the episode
+    # with only N = 20's collection in the cache, N = 10 collects nothing (a worker would fail here)
+    monkeypatch.setattr("tenet.data.collect._collect_shards", lambda *a, **k: pytest.fail("collected again"))
+    did = collect(small, 1, 0.1, 3, tasks=[task], progress=False)
+    assert did == dataset_id(small, 1, 0.1, 3, tasks=[task])
+    assert len(load_demos(small, 1, 0.1, 3, tasks=[task], only_success=False).obs) > 0
 
 
 @pytest.mark.parametrize("name,message", [

@@ -4,7 +4,10 @@ e.g. "tenet/mt10-e40-dart0p00-s0-v3": suite, episodes per task, DART sigma, seed
 `dataset_version`; an expert other than the suite's default adds "-x<tag>", a policy-guided
 collection "-g<guide tag>", a task subset "-t<crc32>" (the shards leave the subset out, so a subset
 reuses a full collection's shards).  A suite with a task count ("ml1-pick-place:400") is named
-"ml1-pick-place-n400": Minari ids allow no ':' and each N has its own goals, so its own data.
+"ml1-pick-place-n400": Minari ids allow no ':' and each N has its own task list, so its own dataset.
+Shards are kept by the suite's `shard_family`: task k of every sampled N is the same episode
+(the same goal and seeds), so all of them share "ml1-pick-place-nsampled-..." shards and a
+smaller N assembles from a larger one's collection.
 """
 
 from __future__ import annotations
@@ -72,5 +75,6 @@ def shard_dir(suite: Any, episodes_per_task: int, dart_sigma: float = 0.0, seed:
               guide_tag: str = "", expert_tag: str = "") -> Path:
     """Where a task's shard lives: shared by every task subset of the same collection settings."""
     s = as_suite(suite)
-    name = dataset_name(s.name, episodes_per_task, dart_sigma, seed, guide_tag=guide_tag, expert_tag=expert_tag)
+    name = dataset_name(s.shard_family, episodes_per_task, dart_sigma, seed, guide_tag=guide_tag,
+                        expert_tag=expert_tag)
     return cache_dir() / "demos" / f"{name}-v{s.dataset_version}"

@@ -92,6 +92,12 @@ class Suite:
     Meta-World), so a deterministic expert without DART noise replays an episode exactly every
     n_variations episodes."""
 
+    @property
+    def shard_family(self) -> str:
+        """Whose demo shards this suite reads: its own, unless a task of the same name is the same
+        episode in another suite too (ML1's sampled goals), so one collection serves them all."""
+        return self.name
+
     def collection(self, episodes: int | None, dart: float | None) -> tuple[int, float]:
         """Expert episodes per task and DART noise of a collection: the given ones, else the suite's."""
         return (self.default_episodes if episodes is None else episodes,

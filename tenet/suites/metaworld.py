@@ -38,7 +38,8 @@ unchanged.  For any other N in [ML1_MIN_TASKS, ML1_MAX_TASKS] task k ("pick-plac
 goal k of one seeded stream (`numpy.random.default_rng(ML1_GOAL_SEED)`) of uniform draws from the
 env's own `goal_space` (pick-place-v3: x -10..10 cm, y 80..90 cm, z 5..30 cm), rounded to the
 millimetre so the sentence (which prints 0.1 cm) names the goal exactly, a repeated goal redrawn.
-The stream is one sequence, so the goals of N are the first N goals of any larger N.  Every tenth
+The stream is one sequence, so the goals of N are the first N goals of any larger N, and task k's
+demo shard is the same for every N (`shard_family`: one collection of the largest N serves all).  Every tenth
 task (k % 10 == 9) is held out: N // 10 test tasks.  The millimetre grid of the goal box holds
 201 x 101 x 251 = 5.1 M goals; ML1_MAX_TASKS = 10000 is a cap on the task list (descriptions,
 embeddings and one demo shard per task), not on the geometry (the paper's largest N is 1600).
@@ -100,6 +101,7 @@ ML1_BENCH_SEED = 0
 ML1_TEST_INDICES = (11, 17, 25, 36, 41)
 ML1_MIN_TASKS = 10  # 10 % held out: at least one test task
 ML1_MAX_TASKS = 10000  # see the module docstring: a cap on the task list, not the goal space
+ML1_SAMPLED_SHARDS = "ml1-pick-place:sampled"  # the shard family of every ml1-pick-place:N, N != 50
 ML1_GOAL_SEED = 2026  # the stream of sampled goals of ml1-pick-place:N (N != 50)
 _SPLIT_SEEDS = {"train": (TRAIN_SEED,), "test": (TEST_SEED,), "val": (VAL_SEED,), "val-wide": VAL_WIDE_SEEDS}
 """The benchmark seeds whose goals make up each split, N_VARIATIONS per seed, in this order."""
@@ -371,6 +373,12 @@ class ML1PickPlaceSuite(MetaWorldSuite):
             self._goals = sampled_goals(n_tasks)
         self.train_tasks = [t for t in self.task_names if t not in set(self.test_tasks)]
         self._index = {t: k for k, t in enumerate(self.task_names)}
+
+    @property
+    def shard_family(self) -> str:
+        """Task k of every sampled N has goal k of one stream and the same per-task seeds, so its
+        shard is the same bytes for any N: the scaling study collects its largest N once."""
+        return self.name if self._goals is None else ML1_SAMPLED_SHARDS
 
     def task_index(self, name: str) -> int:
         """As Suite's, by dict: descriptions of 10000 tasks would otherwise cost 10000 list scans."""
