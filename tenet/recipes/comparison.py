@@ -18,7 +18,6 @@ evaluation commands, so a reader can re-run any of them; benchmarks with no resu
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 from dataclasses import dataclass, field
@@ -26,8 +25,8 @@ from pathlib import Path
 
 from tenet.cli import run_main
 from tenet.errors import TenetError
-from tenet.paths import atomic_output, check_output_path, write_atomic
-from tenet.recipes.plot import _pyplot, check_plot_path
+from tenet.recipes.plot import _pyplot, check_plot_path, save_figure
+from tenet.recipes.report import report_main
 
 PROG = "python -m tenet.recipes.comparison"
 BENCHMARKS = ("cheetah-vel", "cheetah-dir", "ant-dir", "ml1-pick-place", "mt10", "mt50")
@@ -153,33 +152,11 @@ def figure(cells: list[Cell], path: str) -> Path:
     fig.suptitle("Held-out tasks, L0 sentences: mean ± std over training seeds (n); hatched: quantities on",
                  fontsize=10)
     fig.tight_layout()
-    try:
-        with atomic_output(p, "figure") as tmp:
-            fig.savefig(tmp, format=p.suffix.lower().lstrip("."))
-    finally:
-        plt.close(fig)
-    return p
+    return save_figure(plt, fig, p)
 
 
 def _main(argv: list[str] | None) -> int:
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
-    parser.add_argument("results", nargs="+", help="tenet-eval --json files, one per evaluated checkpoint")
-    parser.add_argument("--figure", help="figure to write (.png, .pdf, .svg)")
-    parser.add_argument("--table", help="markdown table to write; printed when not given")
-    args = parser.parse_args(argv)
-    if args.figure:
-        check_plot_path(args.figure)
-    if args.table:
-        check_output_path(Path(args.table), "table")
-    cells = cells_from_results([Path(r) for r in args.results])
-    text = table(cells)
-    if args.table:
-        write_atomic(Path(args.table), text.encode("utf-8"), "table")
-    else:
-        print(text, end="")
-    if args.figure:
-        print(f"wrote {figure(cells, args.figure)}")
-    return 0
+    return report_main(argv, PROG, __doc__.splitlines()[0], "tenet-eval --json files, one per evaluated checkpoint", cells_from_results, table, figure)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -86,9 +86,14 @@ def velocity_plot(results: dict, path: str) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
+    return save_figure(plt, fig, p, "plot file")
+
+
+def save_figure(plt, fig, path: Path, what: str = "figure") -> Path:
+    """Write `fig` to `path` (its suffix names the format) through a temporary file; close it either way."""
     try:
-        with atomic_output(p, "plot file") as tmp:
-            fig.savefig(tmp, format=p.suffix.lower().lstrip("."))
+        with atomic_output(path, what) as tmp:
+            fig.savefig(tmp, format=path.suffix.lower().lstrip("."))
     finally:
         plt.close(fig)
-    return p
+    return path
