@@ -344,6 +344,16 @@ def test_tenet_checkpoint_is_refused_by_name(random_ckpt, tmp_path, capsys):
     assert "not a TeNet checkpoint" in str(info.value)
 
 
+def test_cuda_without_a_gpu_is_refused_before_any_data(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr("torch.cuda.is_available", lambda: False)
+    out = tmp_path / "never.safetensors"
+    assert run(["train", "--device", "cuda", *TINY_DATA, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "sees no CUDA GPU" in err[0] and "--device cpu" in err[0]
+    assert list(tmp_path.iterdir()) == []  # no dataset, no runs/, no checkpoint
+
+
 @pytest.mark.parametrize("argv,message", [
     (["train", "--method", "prompt-dt-hn", "--size", "m"], "one size"),
     (["train", "--steps", "0"], "--steps must be positive"),

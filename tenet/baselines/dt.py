@@ -164,6 +164,9 @@ class Prompt:
     timesteps: Tensor
     mask: Tensor
 
+    def to(self, device: torch.device | str) -> "Prompt":
+        return Prompt(*(getattr(self, f).to(device) for f in ("rtg", "obs", "act", "timesteps", "mask")))
+
 
 class DecisionTransformer(nn.Module):
     """DT: a (prompt +) context of up to K steps -> the action at every step's state token."""

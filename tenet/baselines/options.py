@@ -52,6 +52,9 @@ class BaselineTrainConfig:
     hidden: str = option("256,128", "prompt-dt-hn: hidden sizes of the generated policy MLP (TeNet's)")
     log_every: int = option(100, "steps between loss records in the checkpoint's history")
     threads: int = option(1, "torch threads")
+    device: str = option("cpu", "where the model trains: cpu, or cuda (refused where torch sees no GPU); batches are "
+                                "drawn on the CPU either way, and the checkpoint is saved from the CPU",
+                         choices=("cpu", "cuda"))
     workers: int = option(2, "processes for demo collection")
     progress: bool = option(True, "show progress bars")
 

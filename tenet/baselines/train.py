@@ -84,6 +84,8 @@ def plan(config: BaselineTrainConfig) -> tuple[Suite, list[str], Path, DTConfig 
 
 
 def train_baseline(config: BaselineTrainConfig, command: str) -> Path:
+    if config.device == "cuda" and not torch.cuda.is_available():
+        raise TenetError(f"--device cuda: torch {torch.__version__} sees no CUDA GPU here (use --device cpu)")
     suite, tasks, out, cfg = plan(config)
     ep, data_info = demo_episodes(suite, tasks, config.episodes, config.dart, config.data_seed, config.expert,
                                   config.workers, config.progress)
@@ -107,15 +109,16 @@ def fit(config: BaselineTrainConfig, command: str, suite: Suite, tasks: list[str
     lr = config.lr or DEFAULT_LR[method]
 
     # ---- model --------------------------------------------------------------------------------
-    model = build(method, cfg)
+    device = torch.device(config.device)
+    model = build(method, cfg).to(device)
     model.train()
     optim = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=config.weight_decay)
     print(f"{PROG}: {label(method, size_name(config))} on {suite.name}: {len(tasks)} tasks, {len(ep.obs)} demo "
           f"states in {len(ep.start)} episodes ({data_info['dataset_id']}); {param_count(model):,} parameters "
           f"({4 * param_count(model):,} bytes float32); R_0 scale {norm.rtg_scale:g}", flush=True)
     if method == "prompt-dt-hn":
-        obs_t = torch.from_numpy(norm.obs(ep.obs))
-        label_t = torch.from_numpy(ep.label)
+        obs_t = torch.from_numpy(norm.obs(ep.obs)).to(device)
+        label_t = torch.from_numpy(ep.label).to(device)
         print(f"{PROG}: generated policy {cfg.spec.describe()}: {cfg.spec.param_count} parameters", flush=True)
 
     # ---- loop ---------------------------------------------------------------------------------
@@ -131,17 +134,18 @@ def fit(config: BaselineTrainConfig, command: str, suite: Suite, tasks: list[str
         rows = np.stack([rng.choice(rows_of_task[k], size=batch) for k in chosen])  # (T, B) end steps / states
         if method == "prompt-dt-hn":
             prompt = sample_prompts(ep, chosen, cfg.prompt_steps, cfg.prompt_episodes, config.prompt_mode,
-                                    rng).tensors(norm)  # one per task
+                                    rng).tensors(norm).to(device)  # one per task
             theta = model(prompt)  # (T, P)
-            mean = batched_forward(cfg.spec, theta, obs_t[rows])  # (T, B, act_dim)
-            loss = (mean - label_t[rows]).pow(2).mean()
+            index = torch.from_numpy(rows).to(device)
+            mean = batched_forward(cfg.spec, theta, obs_t[index])  # (T, B, act_dim)
+            loss = (mean - label_t[index]).pow(2).mean()
         else:
             flat = rows.reshape(-1)  # (T*B,)
-            w = windows(ep, flat, cfg.context, norm)
+            w = {k: v.to(device) for k, v in windows(ep, flat, cfg.context, norm).items()}
             prompt = None
             if cfg.prompt_len:
                 prompt = sample_prompts(ep, np.repeat(chosen, batch), cfg.prompt_steps, cfg.prompt_episodes,
-                                        config.prompt_mode, rng).tensors(norm)
+                                        config.prompt_mode, rng).tensors(norm).to(device)
             pred = model(w["rtg"], w["obs"], w["act"], w["timesteps"], w["mask"], prompt)  # (T*B, K, act_dim)
             valid = w["mask"].unsqueeze(-1).to(pred.dtype)  # (T*B, K, 1)
             loss = ((pred - w["label"]).pow(2) * valid).sum() / (valid.sum() * cfg.act_dim)
@@ -157,7 +161,7 @@ def fit(config: BaselineTrainConfig, command: str, suite: Suite, tasks: list[str
             since = []
     bar.close()
     train_seconds = time.time() - started
-    model.eval()
+    model.cpu().eval()  # saved, and evaluated, on the CPU
 
     # ---- save ---------------------------------------------------------------------------------
     prompts = None
