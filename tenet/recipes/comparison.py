@@ -156,7 +156,8 @@ def figure(cells: list[Cell], path: str) -> Path:
 
 
 def _main(argv: list[str] | None) -> int:
-    return report_main(argv, PROG, __doc__.splitlines()[0], "tenet-eval --json files, one per evaluated checkpoint", cells_from_results, table, figure)
+    return report_main(argv, PROG, __doc__.splitlines()[0], "tenet-eval --json files, one per evaluated checkpoint",
+                       cells_from_results, table, figure)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -159,7 +159,8 @@ def figure(points: list[Point], path: str) -> Path:
 
 
 def _main(argv: list[str] | None) -> int:
-    return report_main(argv, PROG, __doc__.splitlines()[0], "tenet-eval --json files of ml1-pick-place[:N] checkpoints", points_from_results, table, figure)
+    return report_main(argv, PROG, __doc__.splitlines()[0],
+                       "tenet-eval --json files of ml1-pick-place[:N] checkpoints", points_from_results, table, figure)
 
 
 def main(argv: list[str] | None = None) -> None:
