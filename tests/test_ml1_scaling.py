@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
@@ -13,6 +14,8 @@ import pytest
 from tenet.errors import TenetError
 from tenet.recipes import ml1_scaling
 from tenet.recipes.ml1_scaling import points_from_results, table, task_count
+
+STUDY = Path(__file__).resolve().parents[1] / "docs" / "results" / "evals" / "ml1-scaling"
 
 
 def result(path, suite="ml1-pick-place:100", value=0.9, sha="a", held_out=10, episodes=50,
@@ -85,3 +88,32 @@ def test_command_writes_figure_and_table_and_refuses_bad_input(tmp_path):
                              text=True, timeout=120)
         assert bad.returncode == 2 and message in bad.stderr and "Traceback" not in bad.stderr
         assert len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_the_committed_study_reads_as_distinct_runs_on_their_held_out_tenth():
+    """docs/results/evals/ml1-scaling/ (the published figure's inputs): each record is a result of its own
+    checkpoint, and every point was evaluated on the held-out tenth of its N."""
+    files = sorted(STUDY.glob("*.json"))
+    assert files, "no records of the scaling study"
+    points = points_from_results(files)
+    shas = [json.loads(f.read_text(encoding="utf-8"))["settings"]["checkpoint_sha256"] for f in files]
+    assert len(set(shas)) == len(shas) == sum(len(p.success) for p in points)
+    for p in points:
+        assert p.held_out == p.n_tasks // 10, (p.n_tasks, p.held_out)
+    table(points)
+
+
+def test_a_transcribed_record_counts_as_a_seed_with_the_suites_held_out_tenth(tmp_path):
+    record = {"transcribed": "copied from the docs", "levels": {"L0": {"mean_success": 0.8}},
+              "settings": {"suite": "ml1-pick-place", "grounding": "contrastive", "quantities": ["x", "y", "z"],
+                           "checkpoint_sha256": "transcribed:x", "command": "tenet-eval --checkpoint c --episodes 50"}}
+    (tmp_path / "t.json").write_text(json.dumps(record))
+    points = points_from_results([tmp_path / "t.json", result(tmp_path / "r.json", suite="ml1-pick-place",
+                                                              value=1.0, sha="r", held_out=5)])
+    assert len(points) == 1 and (points[0].held_out, points[0].episodes, points[0].transcribed) == (5, 50, 1)
+    assert points[0].mean_std() == pytest.approx((0.9, 0.1))
+    assert "| 2 (1 transcribed) |" in table(points)
+    untranscribed = dict(record, transcribed="")
+    (tmp_path / "u.json").write_text(json.dumps(untranscribed))
+    with pytest.raises(TenetError, match="not a tenet-eval --json success result"):
+        points_from_results([tmp_path / "u.json"])

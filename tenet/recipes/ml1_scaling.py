@@ -11,7 +11,9 @@ of every sampled N are shared, so collecting the largest N once serves all of th
         --quantities on --out ml1-nN.safetensors
     tenet-eval --checkpoint ml1-nN.safetensors --episodes 50 --json ml1-nN.json
 
-Rows with the same N and training setup are seeds of one point (mean and spread). Where a result's
+Rows with the same N and training setup are seeds of one point (mean and spread). A record marked
+"transcribed" (numbers copied from the docs, its JSON not kept) gives its mean alone; its held-out count
+is the suite's tenth and its rollouts those of the command it quotes. Where a result's
 checkpoint is still at the path it names and has the hash it names, the table also gives the fit's
 wall time from the checkpoint, so each point's CPU cost stands beside its score.
 """
@@ -49,6 +51,7 @@ class Point:
     eval_seconds: list[float] = field(default_factory=list)
     fit_seconds: list[float] = field(default_factory=list)
     commands: list[str] = field(default_factory=list)
+    transcribed: int = 0  # results copied from the docs' tables, their JSON not kept
 
     def mean_std(self) -> tuple[float, float]:
         values = list(self.success.values())
@@ -70,11 +73,21 @@ def _read(path: Path) -> dict:
     try:
         results = json.loads(path.read_text(encoding="utf-8"))
         settings = results["settings"]
-        _ = settings["suite"], settings["checkpoint_sha256"], results["levels"]["L0"]["per_task"]
-        _ = float(results["levels"]["L0"]["mean_success"])
+        _ = settings["suite"], settings["checkpoint_sha256"], float(results["levels"]["L0"]["mean_success"])
+        if not results.get("transcribed"):  # a transcribed record keeps only the docs' mean
+            _ = results["levels"]["L0"]["per_task"]
     except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
         raise TenetError(f"{path} is not a tenet-eval --json success result ({type(exc).__name__})") from None
     return results
+
+
+def _episodes_in(command: str) -> int:
+    """Rollouts per task from a tenet-eval command line (a transcribed record keeps only the command)."""
+    words = command.split()
+    for flag, value in zip(words, words[1:]):
+        if flag == "--episodes" and value.isdigit():
+            return int(value)
+    return 0
 
 
 def fit_seconds(settings: dict) -> float | None:
@@ -103,11 +116,12 @@ def points_from_results(paths: list[Path]) -> list[Point]:
         if run in point.success:
             raise TenetError(f"{path}: a second result for the same checkpoint (N = {n})")
         level = results["levels"]["L0"]
-        held_out = len(level["per_task"])
+        held_out = len(level["per_task"]) if "per_task" in level else n // 10  # the suite's held-out tenth
         if point.held_out and held_out != point.held_out:
             raise TenetError(f"{path}: {held_out} held-out tasks where another N = {n} result has {point.held_out}")
         point.held_out = held_out
-        point.episodes = int(settings.get("episodes", 0))
+        point.episodes = int(settings.get("episodes") or _episodes_in(str(settings.get("command", ""))))
+        point.transcribed += bool(results.get("transcribed"))
         point.success[run] = float(level["mean_success"])
         if isinstance(results.get("eval_seconds"), (int, float)):
             point.eval_seconds.append(float(results["eval_seconds"]))
@@ -128,7 +142,8 @@ def table(points: list[Point]) -> str:
     for p in points:
         mean, std = p.mean_std()
         paper = f"{PAPER[p.n_tasks]:.2f}" if p.n_tasks in PAPER else "–"
-        lines.append(f"| {p.n_tasks} | {p.setup} | {p.held_out} × {p.episodes} | {len(p.success)} | "
+        seeds = f"{len(p.success)}" + (f" ({p.transcribed} transcribed)" if p.transcribed else "")
+        lines.append(f"| {p.n_tasks} | {p.setup} | {p.held_out} × {p.episodes} | {seeds} | "
                      f"{mean:.3f} ± {std:.3f} | {_seconds(p.fit_seconds)} | {_seconds(p.eval_seconds)} | {paper} |")
     return "\n".join(lines) + "\n"
 
