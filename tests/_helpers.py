@@ -1,6 +1,9 @@
-"""Small helpers shared by the exporter tests (pytest puts tests/ on sys.path)."""
+"""Small helpers shared by the tests (pytest puts tests/ on sys.path)."""
 
 from __future__ import annotations
+
+import subprocess
+import sys
 
 import numpy as np
 
@@ -34,3 +37,9 @@ def closed_loop_errors(cpol, env, steps: int, seed: int = 0) -> tuple[int, float
         if terminated or truncated:
             break
     return n, worst_torch, worst_ref, worst_exact
+
+
+def run_recipe(module: str, *argv: str) -> subprocess.CompletedProcess:
+    """`python -m tenet.recipes.<module> ARGV...` in a fresh interpreter, its output captured."""
+    return subprocess.run([sys.executable, "-m", f"tenet.recipes.{module}", *argv], capture_output=True, text=True,
+                          timeout=120)

@@ -4,14 +4,13 @@ seeds, refusals of what is not a result or is given twice, and the figure and ta
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from tenet.errors import TenetError
 from tenet.recipes.comparison import cells_from_results, table
+from _helpers import run_recipe
 
 EVALS = Path(__file__).resolve().parents[1] / "docs" / "results" / "evals"
 
@@ -65,15 +64,13 @@ def test_a_result_given_twice_or_not_a_result_is_refused(tmp_path):
 def test_command_writes_figure_and_table_and_refuses_bad_input(tmp_path):
     files = [str(result(tmp_path / f"{i}.json", value=0.9 + 0.05 * i, sha=str(i), seed=i)) for i in range(2)]
     fig, md = tmp_path / "cmp.png", tmp_path / "cmp.md"
-    done = subprocess.run([sys.executable, "-m", "tenet.recipes.comparison", *files, "--figure", str(fig),
-                           "--table", str(md)], capture_output=True, text=True, timeout=120)
+    done = run_recipe("comparison", *files, "--figure", str(fig), "--table", str(md))
     assert done.returncode == 0, done.stderr[-2000:]
     assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and "| mt10 | TeNet | 2 |" in md.read_text()
     for argv, message in (([str(tmp_path / "missing.json")], "not a tenet-eval --json results file"),
                           ([*files, "--figure", str(tmp_path / "x.gif")], "must end in"),
                           ([*files, "--table", str(tmp_path / "no" / "t.md")], "does not exist")):
-        bad = subprocess.run([sys.executable, "-m", "tenet.recipes.comparison", *argv], capture_output=True,
-                             text=True, timeout=120)
+        bad = run_recipe("comparison", *argv)
         assert bad.returncode == 2 and message in bad.stderr and "Traceback" not in bad.stderr
     assert not (tmp_path / "x.gif").exists()
 

@@ -4,8 +4,6 @@ checkpoint when it is the one evaluated, refusals, and the figure and table it w
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -14,6 +12,7 @@ import pytest
 from tenet.errors import TenetError
 from tenet.recipes import ml1_scaling
 from tenet.recipes.ml1_scaling import points_from_results, table, task_count
+from _helpers import run_recipe
 
 STUDY = Path(__file__).resolve().parents[1] / "docs" / "results" / "evals" / "ml1-scaling"
 
@@ -78,14 +77,12 @@ def test_command_writes_figure_and_table_and_refuses_bad_input(tmp_path):
     files = [str(result(tmp_path / f"{n}.json", suite=f"ml1-pick-place:{n}", value=0.8 + n / 10000, sha=str(n),
                         held_out=n // 10)) for n in (100, 200, 400)]
     fig, md = tmp_path / "scaling.png", tmp_path / "scaling.md"
-    done = subprocess.run([sys.executable, "-m", "tenet.recipes.ml1_scaling", *files, "--figure", str(fig),
-                           "--table", str(md)], capture_output=True, text=True, timeout=120)
+    done = run_recipe("ml1_scaling", *files, "--figure", str(fig), "--table", str(md))
     assert done.returncode == 0, done.stderr[-2000:]
     assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and "| 400 | contrastive" in md.read_text()
     for argv, message in (([str(tmp_path / "missing.json")], "not a tenet-eval --json success result"),
                           ([*files, "--figure", str(tmp_path / "x.gif")], "must end in")):
-        bad = subprocess.run([sys.executable, "-m", "tenet.recipes.ml1_scaling", *argv], capture_output=True,
-                             text=True, timeout=120)
+        bad = run_recipe("ml1_scaling", *argv)
         assert bad.returncode == 2 and message in bad.stderr and "Traceback" not in bad.stderr
         assert len(bad.stderr.strip().splitlines()) == 1
 

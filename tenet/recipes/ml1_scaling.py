@@ -30,6 +30,7 @@ from tenet.cli import run_main
 from tenet.errors import TenetError
 from tenet.recipes.plot import _pyplot, check_plot_path, save_figure
 from tenet.recipes.report import report_main
+from tenet.suites.registry import parse_suite_name
 
 PROG = "python -m tenet.recipes.ml1_scaling"
 PLAIN = "ml1-pick-place"
@@ -50,7 +51,6 @@ class Point:
     episodes: int = 0  # rollouts per held-out task
     eval_seconds: list[float] = field(default_factory=list)
     fit_seconds: list[float] = field(default_factory=list)
-    commands: list[str] = field(default_factory=list)
     transcribed: int = 0  # results copied from the docs' tables, their JSON not kept
 
     def mean_std(self) -> tuple[float, float]:
@@ -61,12 +61,13 @@ class Point:
 def task_count(suite: object) -> int:
     """ml1-pick-place -> 50, ml1-pick-place:N -> N; any other suite is refused."""
     name = str(suite)
-    if name == PLAIN:
-        return PLAIN_TASKS
-    base, sep, count = name.partition(":")
-    if base != PLAIN or not sep or not count.isdigit():
+    try:
+        base, count = parse_suite_name(name)
+    except TenetError:  # "ml1-pick-place:x": said below, as for any other suite
+        base, count = "", None
+    if base != PLAIN or (count is not None and count < 1):
         raise TenetError(f"suite {name!r} is not ml1-pick-place or ml1-pick-place:N")
-    return int(count)
+    return PLAIN_TASKS if count is None else count
 
 
 def _read(path: Path) -> dict:
@@ -128,7 +129,6 @@ def points_from_results(paths: list[Path]) -> list[Point]:
         seconds = fit_seconds(settings)
         if seconds is not None:
             point.fit_seconds.append(seconds)
-        point.commands.append(str(settings.get("command", "")))
     return sorted(points.values(), key=lambda p: (p.setup, p.n_tasks))
 
 
